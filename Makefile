@@ -1,0 +1,87 @@
+# semantic_mapping — set-up, build, tests and demo on Debian 12 (ROS 1 from Debian's packages).
+#   make demo    the main job on the built-in default data
+#   make test    unit tests, launch-level tests (real master), Python 3.8 compatibility check
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+ROOT    := $(abspath .)
+VENV    := $(ROOT)/.venv
+PY      := $(VENV)/bin/python
+WS      := $(ROOT)/.ws
+STAMPS  := $(ROOT)/.stamps
+RUN     := $(ROOT)/scripts/rosenv.sh
+SHARED  ?= $(abspath $(ROOT)/../shared)
+export SEMANTIC_MAPPING_SHARED ?= $(SHARED)
+
+APT_PKGS := ros-core rosbash rosout catkin ros-message-generation ros-message-runtime \
+	python3-rospy python3-roslaunch python3-rostest python3-rosbag python3-rosunit \
+	librostest-dev python3-rosnode python3-rosservice python3-rostopic python3-rosmsg python3-rosgraph \
+	python3-message-filters python3-tf2-ros python3-tf2-msgs \
+	ros-std-msgs ros-std-srvs ros-sensor-msgs ros-geometry-msgs ros-visualization-msgs \
+	ros-diagnostic-msgs \
+	python3-std-msgs python3-std-srvs python3-sensor-msgs python3-geometry-msgs \
+	python3-visualization-msgs python3-diagnostic-msgs \
+	libstd-msgs-dev libstd-srvs-dev libsensor-msgs-dev libgeometry-msgs-dev \
+	libvisualization-msgs-dev \
+	python3-venv python3-dev python3-yaml build-essential cmake
+
+PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard msg/*.msg srv/*.srv)
+
+.PHONY: help setup apt venv build test unit rostest py38 demo bench clean
+
+help:
+	@echo "make demo   - run the pipeline on the built-in data (does set-up first)"
+	@echo "make test   - unit tests, rostests and the Python 3.8 check (does set-up first)"
+	@echo "make setup  - apt packages, .venv, catkin workspace in .ws (idempotent)"
+	@echo "make bench  - benchmarks (results in bench/)"
+
+setup: apt venv build
+
+# Debian's ROS 1 packages; skipped when every one is installed already.
+apt:
+	@missing=$$(dpkg-query -W -f='$${Package} $${Status}\n' $(APT_PKGS) 2>/dev/null \
+	    | awk '$$4 == "installed" {print $$1}' | sort | comm -13 - <(tr ' ' '\n' <<< "$(APT_PKGS)" | sed '/^$$/d' | sort)); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages: $$missing"; \
+	  SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+	  $$SUDO apt-get update -q && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $(APT_PKGS); \
+	fi
+
+venv: $(STAMPS)/venv
+
+$(STAMPS)/venv: requirements.txt requirements-test.txt
+	@mkdir -p $(STAMPS)
+	@[ -x $(PY) ] || /usr/bin/python3 -m venv --system-site-packages $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt -r requirements-test.txt
+	@touch $@
+
+build: $(STAMPS)/build
+
+$(STAMPS)/build: $(STAMPS)/venv $(PKG_SOURCES)
+	@mkdir -p $(WS)/src $(STAMPS)
+	@ln -sfn $(ROOT) $(WS)/src/semantic_mapping
+	cd $(WS) && unset PYTHONPATH CMAKE_PREFIX_PATH && catkin_make -DPYTHON_EXECUTABLE=$(PY) \
+	    -DCATKIN_ENABLE_TESTING=ON -DCMAKE_BUILD_TYPE=Release > $(WS)/build.log 2>&1 \
+	    || { tail -40 $(WS)/build.log; exit 1; }
+	@touch $@
+
+test: setup
+	$(RUN) $(PY) -m pytest -q test/unit
+	$(RUN) $(ROOT)/scripts/run_rostests.sh
+	$(MAKE) --no-print-directory py38
+
+# Python 3.8 compatibility (Noetic on Ubuntu 20.04) of everything the package ships.
+py38: venv
+	$(VENV)/bin/vermin --no-tips --violations --eval-annotations -t=3.8- \
+	    src nodes $(wildcard tools) test bench scripts setup.py
+	@echo "python 3.8 compatibility: OK"
+
+demo: setup
+	$(RUN) $(PY) $(ROOT)/scripts/demo.py
+
+bench: setup
+	$(RUN) $(PY) -m bench
+
+clean:
+	rm -rf $(WS) $(STAMPS) $(VENV)

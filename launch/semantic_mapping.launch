@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<!-- The whole pipeline: camera topics in, object map out.
+     roslaunch semantic_mapping semantic_mapping.launch [use_sim_time:=true] [world_frame:=map] ...
+     Defaults are the RealSense driver's topic names; every topic is remapped here, so the nodes
+     only use their private names. Parameters default to config/*.yaml. -->
+<launch>
+  <arg name="use_sim_time" default="false" doc="true when replaying a bag with rosbag play --clock"/>
+  <arg name="world_frame" default="map" doc="fixed frame the map is kept in"/>
+  <arg name="color_topic" default="/camera/color/image_raw"/>
+  <arg name="depth_topic" default="/camera/aligned_depth_to_color/image_raw"/>
+  <arg name="camera_info_topic" default="/camera/color/camera_info"/>
+  <arg name="detections_topic" default="/detection_results"/>
+  <arg name="objects_topic" default="/objects"/>
+
+  <param name="/use_sim_time" value="$(arg use_sim_time)"/>
+
+  <arg name="config_dir" default="$(find semantic_mapping)/config" doc="where detection.yaml, mapping.yaml, world.yaml live"/>
+
+  <!-- One launch file per node (launch/<node>.launch), each included here when its arg is true.
+       Each takes the args above that it needs (pass_all_args) and remaps its private topics. -->
+</launch>

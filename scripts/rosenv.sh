@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Run a command inside the package's environment: the catkin workspace in .ws (generated
+# messages, ROS_PACKAGE_PATH) and the venv's interpreter first on PATH.
+# Usage: scripts/rosenv.sh COMMAND [ARGS...]
+set -e
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+if [ ! -f "$root/.ws/devel/setup.bash" ]; then
+  echo "no catkin workspace in $root/.ws: run 'make setup' first" >&2
+  exit 2
+fi
+# shellcheck disable=SC1091
+source "$root/.ws/devel/setup.bash"
+export VIRTUAL_ENV="$root/.venv"
+export PATH="$root/.venv/bin:$PATH"
+exec "$@"

@@ -1,0 +1,1 @@
+"""ROS-bound parts: message conversions, parameter loading and the node classes."""

@@ -1,0 +1,406 @@
+"""The one place where ROS messages become numpy arrays and core types, and back.
+
+Everything else in the package works on arrays (see :mod:`semantic_mapping.types`). Debian's
+cv_bridge is not used: images are read and written with numpy. Functions raise
+:class:`ConversionError` (a ValueError) with a message that says what was wrong and what to do.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Dict, Optional, Sequence, Tuple
+
+import numpy as np
+import rospy
+from geometry_msgs.msg import Point, Pose, Quaternion, Transform, Vector3
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField, RegionOfInterest
+from std_msgs.msg import Header
+
+from semantic_mapping.geometry import (CameraIntrinsics, make_transform, quaternion_to_rotation,
+                                       rotation_to_quaternion)
+from semantic_mapping.msg import Detection, DetectionArray, Object
+from semantic_mapping.types import DetectionFrame, Instance, ObjectRecord, OrientedBox
+
+
+class ConversionError(ValueError):
+    """A message cannot be converted; the text says why and what to do."""
+
+
+# encoding -> (numpy dtype, channels)
+IMAGE_ENCODINGS: Dict[str, Tuple[np.dtype, int]] = {
+    'rgb8': (np.dtype(np.uint8), 3),
+    'bgr8': (np.dtype(np.uint8), 3),
+    'rgba8': (np.dtype(np.uint8), 4),
+    'bgra8': (np.dtype(np.uint8), 4),
+    'mono8': (np.dtype(np.uint8), 1),
+    '8UC1': (np.dtype(np.uint8), 1),
+    '8UC3': (np.dtype(np.uint8), 3),
+    'mono16': (np.dtype(np.uint16), 1),
+    '16UC1': (np.dtype(np.uint16), 1),
+    '32FC1': (np.dtype(np.float32), 1),
+    '32SC1': (np.dtype(np.int32), 1),
+}
+
+_LITTLE = sys.byteorder == 'little'
+
+
+# ----------------------------------------------------------------------------- time and headers
+
+def stamp_to_sec(stamp) -> float:
+    """Seconds (float) of a rospy/genpy Time."""
+    return stamp.secs + stamp.nsecs * 1e-9
+
+
+def sec_to_stamp(sec: float) -> rospy.Time:
+    """A rospy.Time from seconds (negative or NaN gives time zero)."""
+    if not sec > 0.0:
+        return rospy.Time(0)
+    return rospy.Time.from_sec(sec)
+
+
+def make_header(stamp_sec: float, frame_id: str, seq: int = 0) -> Header:
+    return Header(seq=seq, stamp=sec_to_stamp(stamp_sec), frame_id=frame_id)
+
+
+# ----------------------------------------------------------------------------------------- images
+
+def image_to_numpy(msg: Image) -> np.ndarray:
+    """Pixels of an Image as an array: (H, W) for one channel, (H, W, C) otherwise.
+
+    The channel order is the encoding's (no colour conversion); the dtype follows the encoding
+    (uint8, uint16, float32, int32). The result may be a read-only view of ``msg.data``.
+
+    Raises:
+        ConversionError: unsupported encoding, zero size, ``step`` too small for the width, or
+            fewer bytes than ``step * height``.
+    """
+    enc = msg.encoding
+    if enc not in IMAGE_ENCODINGS:
+        raise ConversionError('unsupported image encoding %r; supported: %s. Publish one of '
+                              'these (e.g. set the camera driver to rgb8 and 16UC1 depth).'
+                              % (enc, ', '.join(sorted(IMAGE_ENCODINGS))))
+    dtype, channels = IMAGE_ENCODINGS[enc]
+    h, w = int(msg.height), int(msg.width)
+    if h <= 0 or w <= 0:
+        raise ConversionError('image has zero size (%dx%d, encoding %s)' % (w, h, enc))
+    row_bytes = w * channels * dtype.itemsize
+    step = int(msg.step)
+    if step < row_bytes:
+        raise ConversionError('image step %d is smaller than width %d x %d bytes per pixel = %d '
+                              '(encoding %s); the message is malformed'
+                              % (step, w, channels * dtype.itemsize, row_bytes, enc))
+    data = msg.data
+    if len(data) < step * h:
+        raise ConversionError('image data is truncated: %d bytes, expected step %d x height %d = %d '
+                              '(encoding %s)' % (len(data), step, h, step * h, enc))
+    if isinstance(data, (list, tuple)):
+        data = bytes(bytearray(data))
+    buf = np.frombuffer(data, dtype=np.uint8, count=step * h).reshape(h, step)[:, :row_bytes]
+    if step % dtype.itemsize == 0:
+        arr = np.frombuffer(data, dtype=dtype, count=step * h // dtype.itemsize)
+        arr = arr.reshape(h, step // dtype.itemsize)[:, :w * channels]
+    else:
+        arr = np.ascontiguousarray(buf).view(dtype)
+    if dtype.itemsize > 1 and bool(msg.is_bigendian) == _LITTLE:
+        arr = arr.byteswap()
+    if channels > 1:
+        arr = arr.reshape(h, w, channels)
+    return arr
+
+
+def image_to_rgb(msg: Image) -> np.ndarray:
+    """A colour or mono image as (H, W, 3) uint8 RGB."""
+    arr = image_to_numpy(msg)
+    enc = msg.encoding
+    if enc in ('rgb8', '8UC3'):
+        return arr
+    if enc == 'bgr8':
+        return arr[:, :, ::-1]
+    if enc == 'rgba8':
+        return arr[:, :, :3]
+    if enc == 'bgra8':
+        return arr[:, :, 2::-1]
+    if enc in ('mono8', '8UC1'):
+        return np.repeat(arr[:, :, None], 3, axis=2)
+    raise ConversionError('image encoding %r is not a colour image; expected rgb8, bgr8, rgba8, '
+                          'bgra8 or mono8' % enc)
+
+
+def image_to_bgr(msg: Image) -> np.ndarray:
+    """A colour or mono image as (H, W, 3) uint8 BGR."""
+    if msg.encoding == 'bgr8':
+        return image_to_numpy(msg)
+    if msg.encoding == 'bgra8':
+        return image_to_numpy(msg)[:, :, :3]
+    return image_to_rgb(msg)[:, :, ::-1]
+
+
+def numpy_to_image(arr: np.ndarray, encoding: str, header: Optional[Header] = None) -> Image:
+    """An Image message of ``arr`` ((H, W) or (H, W, C)) with the given encoding."""
+    if encoding not in IMAGE_ENCODINGS:
+        raise ConversionError('unsupported image encoding %r' % encoding)
+    dtype, channels = IMAGE_ENCODINGS[encoding]
+    arr = np.asarray(arr)
+    if arr.ndim == 2:
+        arr = arr[:, :, None]
+    if arr.ndim != 3 or arr.shape[2] != channels:
+        raise ConversionError('array of shape %s does not fit encoding %s (%d channels)'
+                              % (arr.shape, encoding, channels))
+    arr = np.ascontiguousarray(arr, dtype=dtype.newbyteorder('<'))
+    h, w = arr.shape[:2]
+    msg = Image()
+    if header is not None:
+        msg.header = header
+    msg.height, msg.width = h, w
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = w * channels * dtype.itemsize
+    msg.data = arr.tobytes()
+    return msg
+
+
+# ----------------------------------------------------------------------------------- camera info
+
+def intrinsics_from_camera_info(msg: CameraInfo) -> CameraIntrinsics:
+    """Intrinsics from CameraInfo.K (row-major 3x3). Raises ConversionError when unusable."""
+    if len(msg.K) != 9:
+        raise ConversionError('camera_info K has %d values, expected 9' % len(msg.K))
+    intr = CameraIntrinsics(fx=float(msg.K[0]), fy=float(msg.K[4]), cx=float(msg.K[2]),
+                            cy=float(msg.K[5]), width=int(msg.width), height=int(msg.height))
+    try:
+        intr.validate()
+    except ValueError as exc:
+        raise ConversionError(str(exc))
+    return intr
+
+
+def camera_info_from_intrinsics(intr: CameraIntrinsics, header: Optional[Header] = None) -> CameraInfo:
+    """A CameraInfo for an undistorted pinhole camera with these intrinsics."""
+    msg = CameraInfo()
+    if header is not None:
+        msg.header = header
+    msg.width, msg.height = int(intr.width), int(intr.height)
+    msg.distortion_model = 'plumb_bob'
+    msg.D = [0.0] * 5
+    msg.K = [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0]
+    msg.R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.P = [intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return msg
+
+
+# ---------------------------------------------------------------------------- poses, transforms
+
+def transform_to_matrix(t: Transform) -> np.ndarray:
+    """4x4 float64 of a geometry_msgs/Transform (e.g. ``TransformStamped.transform``)."""
+    R = quaternion_to_rotation(t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w)
+    return make_transform(R, (t.translation.x, t.translation.y, t.translation.z))
+
+
+def matrix_to_transform(T: np.ndarray) -> Transform:
+    x, y, z, w = rotation_to_quaternion(T[:3, :3])
+    return Transform(translation=Vector3(*(float(v) for v in T[:3, 3])),
+                     rotation=Quaternion(x, y, z, w))
+
+
+def pose_to_matrix(p: Pose) -> np.ndarray:
+    R = quaternion_to_rotation(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
+    return make_transform(R, (p.position.x, p.position.y, p.position.z))
+
+
+def matrix_to_pose(T: np.ndarray) -> Pose:
+    return box_to_pose(T[:3, 3], T[:3, :3])
+
+
+def box_to_pose(center: Sequence[float], R: np.ndarray) -> Pose:
+    x, y, z, w = rotation_to_quaternion(R)
+    return Pose(position=Point(*(float(v) for v in center)), orientation=Quaternion(x, y, z, w))
+
+
+# --------------------------------------------------------------------------------- point clouds
+
+_FLOAT32 = PointField.FLOAT32
+_PF_DTYPES = {PointField.INT8: 'i1', PointField.UINT8: 'u1', PointField.INT16: 'i2',
+              PointField.UINT16: 'u2', PointField.INT32: 'i4', PointField.UINT32: 'u4',
+              PointField.FLOAT32: 'f4', PointField.FLOAT64: 'f8'}
+
+
+def points_to_cloud(points: np.ndarray, header: Header,
+                    rgb: Optional[np.ndarray] = None) -> PointCloud2:
+    """An unorganized PointCloud2 with float32 x, y, z (and PCL-packed ``rgb`` if given).
+
+    Args:
+        points: (N, 3) metres.
+        rgb: optional (N, 3) uint8 colours.
+    """
+    pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    n = pts.shape[0]
+    fields = [PointField('x', 0, _FLOAT32, 1), PointField('y', 4, _FLOAT32, 1),
+              PointField('z', 8, _FLOAT32, 1)]
+    if rgb is None:
+        data = np.ascontiguousarray(pts, dtype='<f4')
+        step = 12
+    else:
+        colours = np.asarray(rgb, dtype=np.uint32).reshape(-1, 3)
+        if colours.shape[0] != n:
+            raise ConversionError('rgb has %d rows for %d points' % (colours.shape[0], n))
+        packed = (colours[:, 0] << 16) | (colours[:, 1] << 8) | colours[:, 2]
+        data = np.empty((n, 4), dtype='<f4')
+        data[:, :3] = pts
+        data[:, 3] = packed.astype('<u4').view('<f4')
+        fields.append(PointField('rgb', 12, _FLOAT32, 1))
+        step = 16
+    msg = PointCloud2()
+    msg.header = header
+    msg.height, msg.width = 1, n
+    msg.fields = fields
+    msg.is_bigendian = False
+    msg.point_step = step
+    msg.row_step = step * n
+    msg.is_dense = True
+    msg.data = data.tobytes()
+    return msg
+
+
+def cloud_to_points(msg: PointCloud2, skip_nans: bool = True) -> np.ndarray:
+    """The x, y, z of a PointCloud2 as (N, 3) float32 (any field layout, organized or not)."""
+    n = int(msg.width) * int(msg.height)
+    if n == 0:
+        return np.zeros((0, 3), dtype=np.float32)
+    by_name = {f.name: f for f in msg.fields}
+    missing = [c for c in 'xyz' if c not in by_name]
+    if missing:
+        raise ConversionError('point cloud has no %s field(s); fields: %s'
+                              % (', '.join(missing), ', '.join(by_name)))
+    endian = '>' if msg.is_bigendian else '<'
+    dtype = np.dtype({'names': list('xyz'),
+                      'formats': [endian + _PF_DTYPES[by_name[c].datatype] for c in 'xyz'],
+                      'offsets': [by_name[c].offset for c in 'xyz'],
+                      'itemsize': int(msg.point_step)})
+    if len(msg.data) < n * msg.point_step:
+        raise ConversionError('point cloud data is truncated: %d bytes for %d points of %d bytes'
+                              % (len(msg.data), n, msg.point_step))
+    rec = np.frombuffer(msg.data, dtype=dtype, count=n)
+    pts = np.empty((n, 3), dtype=np.float32)
+    pts[:, 0], pts[:, 1], pts[:, 2] = rec['x'], rec['y'], rec['z']
+    if skip_nans:
+        pts = pts[np.isfinite(pts).all(axis=1)]
+    return pts
+
+
+# ----------------------------------------------------------------------------------- detections
+
+def instance_to_msg(inst: Instance) -> Detection:
+    """A Detection with the instance's mask as a mono8 0/255 image of the box's size."""
+    x, y, w, h = (int(v) for v in inst.box)
+    mask = np.asarray(inst.mask, dtype=bool)
+    if mask.shape != (h, w):
+        raise ConversionError('instance mask has shape %s, box is %dx%d' % (mask.shape, w, h))
+    det = Detection()
+    det.track_id = int(inst.track_id)
+    det.class_id = int(inst.class_id)
+    det.label = inst.label
+    det.score = float(inst.score)
+    det.box = RegionOfInterest(x_offset=x, y_offset=y, width=w, height=h, do_rectify=False)
+    det.mask = numpy_to_image(mask.astype(np.uint8) * 255, 'mono8') if w > 0 and h > 0 else Image(
+        height=0, width=0, encoding='mono8', step=0)
+    return det
+
+
+def msg_to_instance(det: Detection) -> Instance:
+    """An Instance from a Detection. Raises ConversionError when the mask does not fit the box."""
+    box = (int(det.box.x_offset), int(det.box.y_offset), int(det.box.width), int(det.box.height))
+    w, h = box[2], box[3]
+    if w == 0 or h == 0:
+        mask = np.zeros((h, w), dtype=bool)
+    else:
+        m = image_to_numpy(det.mask)
+        if m.ndim != 2:
+            raise ConversionError('detection mask must have one channel (mono8), got %s'
+                                  % det.mask.encoding)
+        if m.shape != (h, w):
+            raise ConversionError('detection %r mask is %dx%d but its box is %dx%d; the mask must '
+                                  'be cropped to the box' % (det.label, m.shape[1], m.shape[0], w, h))
+        mask = m > 0
+    return Instance(class_id=int(det.class_id), label=det.label, score=float(det.score), box=box,
+                    mask=mask, track_id=int(det.track_id))
+
+
+def depth_to_image(depth: np.ndarray, header: Optional[Header] = None) -> Image:
+    """Depth (H, W) uint16 millimetres -> 16UC1, float32 metres -> 32FC1."""
+    if depth.dtype == np.uint16:
+        return numpy_to_image(depth, '16UC1', header)
+    if depth.dtype == np.float32:
+        return numpy_to_image(depth, '32FC1', header)
+    raise ConversionError('depth must be uint16 (millimetres) or float32 (metres), got %s'
+                          % depth.dtype)
+
+
+def image_to_depth(msg: Image) -> np.ndarray:
+    """Depth image as (H, W) uint16 (16UC1 / mono16, raw units) or float32 (32FC1, metres)."""
+    if msg.encoding not in ('16UC1', 'mono16', '32FC1'):
+        raise ConversionError('depth image encoding %r is not supported; expected 16UC1 '
+                              '(millimetres) or 32FC1 (metres)' % msg.encoding)
+    return image_to_numpy(msg)
+
+
+def frame_to_msg(frame: DetectionFrame, seq: int = 0) -> DetectionArray:
+    header = make_header(frame.stamp, frame.frame_id, seq)
+    msg = DetectionArray()
+    msg.header = header
+    msg.detections = [instance_to_msg(i) for i in frame.instances]
+    msg.depth = depth_to_image(frame.depth, header)
+    msg.camera_info = camera_info_from_intrinsics(frame.intrinsics, header)
+    return msg
+
+
+def msg_to_frame(msg: DetectionArray) -> DetectionFrame:
+    """A DetectionFrame from a DetectionArray. Raises ConversionError on malformed content."""
+    intr = intrinsics_from_camera_info(msg.camera_info)
+    depth = image_to_depth(msg.depth)
+    if depth.shape != (intr.height, intr.width):
+        raise ConversionError('depth image is %dx%d but camera_info says %dx%d; depth must be '
+                              'registered to the colour image (e.g. aligned_depth_to_color)'
+                              % (depth.shape[1], depth.shape[0], intr.width, intr.height))
+    return DetectionFrame(stamp=stamp_to_sec(msg.header.stamp), frame_id=msg.header.frame_id,
+                          instances=[msg_to_instance(d) for d in msg.detections], depth=depth,
+                          intrinsics=intr)
+
+
+# -------------------------------------------------------------------------------------- objects
+
+def object_to_msg(obj: ObjectRecord, include_cloud: bool = True) -> Object:
+    header = make_header(obj.stamp, obj.frame_id)
+    msg = Object()
+    msg.header = header
+    msg.id = int(obj.id)
+    msg.track_id = int(obj.track_id)
+    msg.label = obj.label
+    msg.class_id = int(obj.class_id)
+    msg.score = float(obj.score)
+    msg.centroid = Point(*(float(v) for v in obj.centroid))
+    msg.box_pose = box_to_pose(obj.box.center, obj.box.R)
+    msg.box_size = Vector3(*(float(v) for v in obj.box.extent))
+    if include_cloud:
+        msg.cloud = points_to_cloud(obj.points, header)
+    else:
+        msg.cloud.header = header
+    msg.first_seen = sec_to_stamp(obj.first_seen)
+    msg.last_seen = sec_to_stamp(obj.last_seen)
+    msg.n_detections = int(obj.n_detections)
+    msg.confirmed = bool(obj.confirmed)
+    msg.dynamic = bool(obj.dynamic)
+    return msg
+
+
+def msg_to_object(msg: Object) -> ObjectRecord:
+    c = msg.centroid
+    p = pose_to_matrix(msg.box_pose)
+    s = msg.box_size
+    return ObjectRecord(
+        label=msg.label, class_id=int(msg.class_id), score=float(msg.score),
+        points=cloud_to_points(msg.cloud), centroid=np.array([c.x, c.y, c.z]),
+        box=OrientedBox(center=p[:3, 3].copy(), R=p[:3, :3].copy(), extent=np.array([s.x, s.y, s.z])),
+        frame_id=msg.header.frame_id, stamp=stamp_to_sec(msg.header.stamp),
+        track_id=int(msg.track_id), id=int(msg.id), first_seen=stamp_to_sec(msg.first_seen),
+        last_seen=stamp_to_sec(msg.last_seen), n_detections=int(msg.n_detections),
+        confirmed=bool(msg.confirmed), dynamic=bool(msg.dynamic))

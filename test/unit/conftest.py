@@ -1,0 +1,23 @@
+"""Unit tests run without a ROS master. Generated messages come from the catkin workspace
+(run through scripts/rosenv.sh, as make test does)."""
+
+import os
+
+import pytest
+
+
+def shared_dir() -> str:
+    """The shared test data directory (../shared beside the repo, or $SEMANTIC_MAPPING_SHARED)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    default = os.path.normpath(os.path.join(here, '..', '..', '..', 'shared'))
+    return os.environ.get('SEMANTIC_MAPPING_SHARED', default)
+
+
+def require_shared(*parts: str) -> str:
+    """Path of a shared file; skipped when absent, except under CI (CI=true) where it fails."""
+    path = os.path.join(shared_dir(), *parts)
+    if not os.path.exists(path):
+        if os.environ.get('CI', '').lower() == 'true':
+            pytest.fail('shared test data missing: %s (set SEMANTIC_MAPPING_SHARED)' % path)
+        pytest.skip('shared test data not found: %s' % path)
+    return path
