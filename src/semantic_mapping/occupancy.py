@@ -1,0 +1,160 @@
+"""Occupancy grids and the 3D Dice coefficient (thesis 4.3, 7.1; ROS-free).
+
+A cloud occupies the cells ``(floor(x/s), floor(y/s), floor(z/s))`` of a grid with cell size
+``s`` metres. Each cell is packed into one int64 key (21 bits per axis, offset so negative
+indices work), so a cloud's occupancy is a sorted array of unique int64 keys and set
+operations are numpy's sorted-array operations.
+
+Dice between two clouds is ``2|A ∩ B| / (|A| + |B|)`` on their cell sets: symmetric, 1 for
+identical occupancy, 0 for disjoint, and 0 when both are empty (nothing overlaps).
+
+The packed range is ±2**20 cells per axis (±10.4 km at 1 cm cells); points outside it, and
+non-finite points, are dropped.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import scipy.sparse
+
+_BITS = 21
+_OFFSET = 1 << (_BITS - 1)          # cell index -2**20 maps to 0
+_MASK = (1 << _BITS) - 1
+
+
+def _check_cell(cell: float) -> float:
+    cell = float(cell)
+    if not np.isfinite(cell) or cell <= 0.0:
+        raise ValueError('cell size must be a positive number of metres, got %r' % (cell,))
+    return cell
+
+
+def voxel_indices(points: np.ndarray, cell: float) -> np.ndarray:
+    """Integer cell indices of points.
+
+    Args:
+        points: (N, 3) float, metres.
+        cell: cell size, metres, > 0.
+
+    Returns:
+        (M, 3) int64 cell indices (``floor(p / cell)``), one row per finite point inside the
+        packable range (M <= N), in input order, not unique.
+    """
+    cell = _check_cell(cell)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if pts.shape[0] == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    idx = np.floor(pts / cell)
+    ok = np.all(np.isfinite(idx), axis=1) & np.all(np.abs(idx) < _OFFSET, axis=1)
+    return idx[ok].astype(np.int64)
+
+
+def pack_indices(idx: np.ndarray) -> np.ndarray:
+    """(M, 3) int64 cell indices (each in [-2**20, 2**20)) -> (M,) int64 keys."""
+    u = np.asarray(idx, dtype=np.int64).reshape(-1, 3) + _OFFSET
+    return (u[:, 0] << (2 * _BITS)) | (u[:, 1] << _BITS) | u[:, 2]
+
+
+def unpack_keys(keys: np.ndarray) -> np.ndarray:
+    """(M,) int64 keys -> (M, 3) int64 cell indices (inverse of :func:`pack_indices`)."""
+    k = np.asarray(keys, dtype=np.int64).reshape(-1)
+    out = np.empty((k.size, 3), dtype=np.int64)
+    out[:, 0] = (k >> (2 * _BITS)) & _MASK
+    out[:, 1] = (k >> _BITS) & _MASK
+    out[:, 2] = k & _MASK
+    return out - _OFFSET
+
+
+def voxel_keys(points: np.ndarray, cell: float) -> np.ndarray:
+    """The occupied cells of a cloud.
+
+    Args:
+        points: (N, 3) float, metres (non-finite rows are ignored).
+        cell: cell size, metres, > 0.
+
+    Returns:
+        (K,) int64, sorted unique cell keys (K <= N; empty for an empty cloud).
+    """
+    return np.unique(pack_indices(voxel_indices(points, cell)))
+
+
+def cell_centers(keys: np.ndarray, cell: float) -> np.ndarray:
+    """(K,) keys -> (K, 3) float64 cell centres in metres."""
+    return (unpack_keys(keys).astype(np.float64) + 0.5) * _check_cell(cell)
+
+
+def dice_keys(keys_a: np.ndarray, keys_b: np.ndarray) -> float:
+    """Dice of two sorted unique key arrays (as from :func:`voxel_keys`); 0.0 if both empty."""
+    na, nb = int(np.size(keys_a)), int(np.size(keys_b))
+    if na + nb == 0:
+        return 0.0
+    inter = np.intersect1d(keys_a, keys_b, assume_unique=True).size
+    return 2.0 * inter / (na + nb)
+
+
+def dice(points_a: np.ndarray, points_b: np.ndarray, cell: float) -> float:
+    """3D Dice of two clouds on a grid of ``cell`` metres.
+
+    Args:
+        points_a, points_b: (N, 3), (M, 3) float, metres.
+        cell: cell size, metres, > 0.
+
+    Returns:
+        ``2|A ∩ B| / (|A| + |B|)`` in [0, 1] over the occupied cell sets; 0.0 if both are empty.
+    """
+    return dice_keys(voxel_keys(points_a, cell), voxel_keys(points_b, cell))
+
+
+def _incidence(key_sets: Sequence[np.ndarray], vocabulary: np.ndarray) -> scipy.sparse.csr_matrix:
+    """(len(key_sets), len(vocabulary)) 0/1 sparse matrix; row i marks the cells of set i."""
+    rows = [np.full(np.size(k), i, dtype=np.int64) for i, k in enumerate(key_sets)]
+    cols = [np.searchsorted(vocabulary, np.asarray(k, dtype=np.int64)) for k in key_sets]
+    r = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    c = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+    data = np.ones(r.size, dtype=np.float64)
+    return scipy.sparse.csr_matrix((data, (r, c)), shape=(len(key_sets), max(vocabulary.size, 1)))
+
+
+def dice_matrix_keys(keys_a: Sequence[np.ndarray], keys_b: Sequence[np.ndarray]) -> np.ndarray:
+    """Dice between every pair of key sets.
+
+    Args:
+        keys_a: n sorted unique int64 key arrays (from :func:`voxel_keys`).
+        keys_b: m sorted unique int64 key arrays.
+
+    Returns:
+        (n, m) float64, entry (i, j) = Dice(keys_a[i], keys_b[j]); 0.0 where both are empty.
+    """
+    n, m = len(keys_a), len(keys_b)
+    if n == 0 or m == 0:
+        return np.zeros((n, m), dtype=np.float64)
+    arrays = [np.asarray(k, dtype=np.int64).reshape(-1) for k in list(keys_a) + list(keys_b)]
+    vocabulary = np.unique(np.concatenate(arrays))
+    A = _incidence(arrays[:n], vocabulary)
+    B = _incidence(arrays[n:], vocabulary)
+    inter = np.asarray((A @ B.T).todense(), dtype=np.float64)
+    sizes_a = np.array([a.size for a in arrays[:n]], dtype=np.float64)
+    sizes_b = np.array([b.size for b in arrays[n:]], dtype=np.float64)
+    denom = sizes_a[:, None] + sizes_b[None, :]
+    out = np.zeros((n, m), dtype=np.float64)
+    np.divide(2.0 * inter, denom, out=out, where=denom > 0)
+    return out
+
+
+def dice_matrix(clouds_a: Sequence[np.ndarray], clouds_b: Sequence[np.ndarray],
+                cell: float) -> np.ndarray:
+    """Dice between every pair of clouds (e.g. ground truth x predictions, thesis 7.1).
+
+    Args:
+        clouds_a: n clouds, each (N_i, 3) float metres.
+        clouds_b: m clouds, each (M_j, 3) float metres.
+        cell: cell size, metres, > 0.
+
+    Returns:
+        (n, m) float64 Dice values in [0, 1].
+    """
+    cell = _check_cell(cell)
+    return dice_matrix_keys([voxel_keys(c, cell) for c in clouds_a],
+                            [voxel_keys(c, cell) for c in clouds_b])

@@ -1,0 +1,95 @@
+"""Occupancy-grid keys and 3D Dice (semantic_mapping.occupancy)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from semantic_mapping import occupancy as occ
+
+
+def grid(cells, s=0.1):
+    """Points at the centres of integer cells (list of (i, j, k)) for cell size s."""
+    return (np.asarray(cells, dtype=np.float64) + 0.5) * s
+
+
+def test_keys_unique_sorted_and_roundtrip():
+    pts = np.array([[0.01, 0.02, 0.03], [0.09, 0.0, 0.0], [-0.01, 0.0, 0.0],
+                    [1.0, -2.0, 3.0], [0.05, 0.05, 0.05]])
+    keys = occ.voxel_keys(pts, 0.1)
+    assert keys.dtype == np.int64
+    assert np.all(np.diff(keys) > 0)
+    assert keys.size == 3          # cells (0,0,0), (-1,0,0), (10,-20,30)
+    idx = {tuple(r) for r in occ.unpack_keys(keys)}
+    assert idx == {(0, 0, 0), (-1, 0, 0), (10, -20, 30)}
+    np.testing.assert_allclose(np.sort(occ.cell_centers(keys, 0.1)[:, 0]), [-0.05, 0.05, 1.05])
+
+
+def test_keys_ignore_nonfinite_and_empty():
+    pts = np.array([[np.nan, 0, 0], [np.inf, 1, 1], [0.0, 0.0, 0.0]])
+    assert occ.voxel_keys(pts, 0.05).size == 1
+    assert occ.voxel_keys(np.zeros((0, 3)), 0.05).size == 0
+
+
+@pytest.mark.parametrize('cell', [0.0, -1.0, float('nan')])
+def test_bad_cell_size(cell):
+    with pytest.raises(ValueError, match='cell size'):
+        occ.voxel_keys(np.zeros((2, 3)), cell)
+
+
+def test_dice_hand_built():
+    a = grid([(0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)])
+    b = grid([(2, 0, 0), (3, 0, 0), (4, 0, 0), (5, 0, 0)])
+    c = grid([(0, 0, 0), (1, 0, 0)])
+    assert occ.dice(a, b, 0.1) == pytest.approx(2 * 2 / 8)
+    assert occ.dice(a, c, 0.1) == pytest.approx(2 * 2 / 6)
+    # duplicate points inside a cell do not count twice
+    a_dup = np.vstack([a, a + 0.001])
+    assert occ.dice(a_dup, c, 0.1) == pytest.approx(2 * 2 / 6)
+
+
+def test_dice_identical_disjoint_empty():
+    rng = np.random.default_rng(0)
+    a = rng.uniform(-1, 1, (500, 3))
+    assert occ.dice(a, a, 0.05) == 1.0
+    assert occ.dice(a, a + 10.0, 0.05) == 0.0
+    assert occ.dice(a, np.zeros((0, 3)), 0.05) == 0.0
+    assert occ.dice(np.zeros((0, 3)), np.zeros((0, 3)), 0.05) == 0.0
+
+
+def test_dice_depends_on_cell_size():
+    a = grid([(0, 0, 0), (1, 0, 0)], 0.1)
+    b = a + np.array([0.1, 0.0, 0.0])    # shifted by one small cell
+    assert occ.dice(a, b, 0.1) == pytest.approx(0.5)
+    assert occ.dice(a, b, 1.0) == 1.0
+
+
+points = arrays(np.float64, st.tuples(st.integers(0, 40), st.just(3)),
+                elements=st.floats(-2.0, 2.0, allow_nan=False))
+
+
+@settings(max_examples=60, deadline=None)
+@given(points, points, st.sampled_from([0.05, 0.1, 0.3]))
+def test_dice_properties(a, b, cell):
+    d_ab = occ.dice(a, b, cell)
+    assert d_ab == pytest.approx(occ.dice(b, a, cell))
+    assert 0.0 <= d_ab <= 1.0
+    if a.shape[0]:
+        assert occ.dice(a, a, cell) == 1.0
+
+
+def test_dice_matrix_matches_pairwise():
+    rng = np.random.default_rng(1)
+    gts = [rng.uniform(0, 1, (200, 3)) + i for i in range(3)] + [np.zeros((0, 3))]
+    preds = [gts[0][:100], gts[2], rng.uniform(5, 6, (50, 3)), np.zeros((0, 3)),
+             gts[1] + 0.02]
+    M = occ.dice_matrix(gts, preds, 0.1)
+    assert M.shape == (4, 5)
+    for i, g in enumerate(gts):
+        for j, p in enumerate(preds):
+            assert M[i, j] == pytest.approx(occ.dice(g, p, 0.1))
+    assert M[2, 1] == 1.0
+    assert M[3, 3] == 0.0
+    assert occ.dice_matrix([], preds, 0.1).shape == (0, 5)
+    assert occ.dice_matrix(gts, [], 0.1).shape == (4, 0)
