@@ -1,0 +1,55 @@
+"""Typed configuration from dicts (YAML / ROS parameters)."""
+
+import dataclasses
+from typing import List, Optional, Tuple
+
+import pytest
+
+from semantic_mapping.config import ConfigError, config_from_dict, config_to_dict, describe
+
+
+@dataclasses.dataclass
+class Inner:
+    size: float = 0.03
+    enabled: bool = True
+
+
+@dataclasses.dataclass
+class Outer:
+    name: str = 'x'
+    count: int = 3
+    ratio: float = 0.5
+    classes: List[str] = dataclasses.field(default_factory=list)
+    shape: Tuple[int, int] = (640, 480)
+    limit: Optional[float] = None
+    inner: Inner = dataclasses.field(default_factory=Inner)
+
+    def __post_init__(self):
+        if self.count < 0:
+            raise ValueError('count must be >= 0, got %d' % self.count)
+
+
+def test_defaults_and_overrides():
+    cfg = config_from_dict(Outer, {'count': 5, 'ratio': 1, 'classes': ['chair'],
+                                   'shape': [320, 240], 'inner': {'size': 0.05}})
+    assert cfg.count == 5 and cfg.ratio == 1.0 and isinstance(cfg.ratio, float)
+    assert cfg.classes == ['chair'] and cfg.shape == (320, 240)
+    assert cfg.inner == Inner(size=0.05, enabled=True) and cfg.limit is None
+    assert config_from_dict(Outer, {}) == Outer()
+    assert config_to_dict(cfg)['shape'] == [320, 240]
+    assert 'count: 5' in describe(cfg)
+
+
+@pytest.mark.parametrize('values,fragment', [
+    ({'cuont': 1}, "did you mean 'count'"),
+    ({'count': 'many'}, 'count: expected an integer'),
+    ({'count': True}, 'expected an integer'),
+    ({'ratio': float('nan')}, 'NaN'),
+    ({'classes': 'chair'}, 'expected a list'),
+    ({'inner': {'size': 'big'}}, 'inner.size'),
+    ({'shape': [1, 2, 3]}, 'expected 2 values'),
+    ({'count': -1}, 'count must be >= 0'),
+])
+def test_errors_name_the_parameter(values, fragment):
+    with pytest.raises(ConfigError, match=fragment):
+        config_from_dict(Outer, values)

@@ -1,0 +1,174 @@
+"""Message <-> array conversions (no master needed)."""
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from std_msgs.msg import Header
+
+from semantic_mapping.geometry import CameraIntrinsics, quaternion_to_rotation
+from semantic_mapping.ros import conversions as cv
+from semantic_mapping.types import DetectionFrame, Instance, ObjectRecord, OrientedBox
+
+RNG = np.random.default_rng(7)
+
+
+@pytest.mark.parametrize('encoding,dtype,channels', [
+    ('rgb8', np.uint8, 3), ('bgr8', np.uint8, 3), ('rgba8', np.uint8, 4), ('bgra8', np.uint8, 4),
+    ('mono8', np.uint8, 1), ('16UC1', np.uint16, 1), ('32FC1', np.float32, 1),
+    ('32SC1', np.int32, 1)])
+def test_image_roundtrip(encoding, dtype, channels):
+    shape = (5, 7) if channels == 1 else (5, 7, channels)
+    arr = (RNG.random(shape) * 200).astype(dtype)
+    msg = cv.numpy_to_image(arr, encoding)
+    assert msg.step == 7 * channels * np.dtype(dtype).itemsize
+    back = cv.image_to_numpy(msg)
+    assert back.dtype == dtype and back.shape == shape
+    np.testing.assert_array_equal(back, arr)
+
+
+def test_padded_rows_are_cropped():
+    arr = np.arange(4 * 3, dtype=np.uint16).reshape(4, 3)
+    padded = np.zeros((4, 5), dtype=np.uint16)
+    padded[:, :3] = arr
+    msg = Image(height=4, width=3, encoding='16UC1', step=10, data=padded.tobytes())
+    np.testing.assert_array_equal(cv.image_to_numpy(msg), arr)
+
+
+def test_odd_step_padding():
+    arr = np.arange(6, dtype=np.uint16).reshape(2, 3)
+    raw = b''.join(row.tobytes() + b'\x00' for row in arr)  # step 7: not a multiple of 2
+    msg = Image(height=2, width=3, encoding='16UC1', step=7, data=raw)
+    np.testing.assert_array_equal(cv.image_to_numpy(msg), arr)
+
+
+def test_big_endian_depth():
+    arr = np.array([[1, 256], [1000, 65535]], dtype=np.uint16)
+    msg = Image(height=2, width=2, encoding='16UC1', step=4, is_bigendian=1,
+                data=arr.astype('>u2').tobytes())
+    np.testing.assert_array_equal(cv.image_to_numpy(msg), arr)
+
+
+def test_colour_orders():
+    rgb = (RNG.random((3, 4, 3)) * 255).astype(np.uint8)
+    for enc, arr in [('rgb8', rgb), ('bgr8', rgb[:, :, ::-1]),
+                     ('rgba8', np.dstack([rgb, np.full((3, 4), 9, np.uint8)])),
+                     ('bgra8', np.dstack([rgb[:, :, ::-1], np.full((3, 4), 9, np.uint8)]))]:
+        msg = cv.numpy_to_image(arr, enc)
+        np.testing.assert_array_equal(cv.image_to_rgb(msg), rgb)
+        np.testing.assert_array_equal(cv.image_to_bgr(msg), rgb[:, :, ::-1])
+
+
+@pytest.mark.parametrize('msg,fragment', [
+    (Image(height=2, width=2, encoding='yuv422', step=4, data=b'\0' * 8), 'unsupported'),
+    (Image(height=2, width=2, encoding='16UC1', step=3, data=b'\0' * 8), 'step'),
+    (Image(height=2, width=2, encoding='16UC1', step=4, data=b'\0' * 7), 'truncated'),
+    (Image(height=0, width=2, encoding='mono8', step=2, data=b''), 'zero size'),
+])
+def test_bad_images_raise_clear_errors(msg, fragment):
+    with pytest.raises(cv.ConversionError, match=fragment):
+        cv.image_to_numpy(msg)
+
+
+def test_camera_info():
+    intr = CameraIntrinsics(585.0, 586.0, 320.0, 240.0, 640, 480)
+    back = cv.intrinsics_from_camera_info(cv.camera_info_from_intrinsics(intr))
+    assert back == intr
+    with pytest.raises(cv.ConversionError, match='focal length'):
+        cv.intrinsics_from_camera_info(CameraInfo(width=640, height=480))
+
+
+def test_point_cloud_roundtrip_with_and_without_rgb():
+    pts = RNG.normal(size=(100, 3)).astype(np.float32)
+    header = Header(frame_id='map')
+    msg = cv.points_to_cloud(pts, header)
+    assert msg.width == 100 and msg.point_step == 12
+    np.testing.assert_array_equal(cv.cloud_to_points(msg), pts)
+    rgb = (RNG.random((100, 3)) * 255).astype(np.uint8)
+    msg = cv.points_to_cloud(pts, header, rgb)
+    assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'rgb']
+    np.testing.assert_array_equal(cv.cloud_to_points(msg), pts)
+    packed = np.frombuffer(msg.data, dtype='<f4').reshape(100, 4)[:, 3].view('<u4')
+    np.testing.assert_array_equal((packed >> 16) & 255, rgb[:, 0])
+    assert cv.cloud_to_points(cv.points_to_cloud(np.zeros((0, 3)), header)).shape == (0, 3)
+
+
+def test_cloud_with_foreign_layout_and_nans():
+    # x,y,z after an intensity field, float64, with a NaN point
+    dt = np.dtype([('i', '<f4'), ('x', '<f8'), ('y', '<f8'), ('z', '<f8')])
+    rec = np.zeros(3, dtype=dt)
+    rec['x'], rec['y'], rec['z'] = [1, 2, np.nan], [3, 4, 5], [6, 7, 8]
+    msg = PointCloud2(height=1, width=3, point_step=dt.itemsize, row_step=3 * dt.itemsize,
+                      data=rec.tobytes(), fields=[
+                          PointField('i', 0, PointField.FLOAT32, 1),
+                          PointField('x', 4, PointField.FLOAT64, 1),
+                          PointField('y', 12, PointField.FLOAT64, 1),
+                          PointField('z', 20, PointField.FLOAT64, 1)])
+    np.testing.assert_array_equal(cv.cloud_to_points(msg), [[1, 3, 6], [2, 4, 7]])
+    assert cv.cloud_to_points(msg, skip_nans=False).shape == (3, 3)
+
+
+def test_transform_and_pose_roundtrip():
+    R = quaternion_to_rotation(0.1, -0.3, 0.5, 0.8)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [1.0, -2.0, 0.5]
+    np.testing.assert_allclose(cv.transform_to_matrix(cv.matrix_to_transform(T)), T, atol=1e-12)
+    np.testing.assert_allclose(cv.pose_to_matrix(cv.matrix_to_pose(T)), T, atol=1e-12)
+
+
+def _instance(track_id=3):
+    mask = np.zeros((4, 6), dtype=bool)
+    mask[1:3, 2:5] = True
+    return Instance(class_id=56, label='chair', score=0.75, box=(10, 20, 6, 4), mask=mask,
+                    track_id=track_id)
+
+
+def test_detection_frame_roundtrip():
+    depth = (RNG.random((48, 64)) * 5000).astype(np.uint16)
+    frame = DetectionFrame(stamp=12.5, frame_id='camera_color_optical_frame',
+                           instances=[_instance(3), _instance(-1)], depth=depth,
+                           intrinsics=CameraIntrinsics(50.0, 50.0, 32.0, 24.0, 64, 48))
+    back = cv.msg_to_frame(cv.frame_to_msg(frame))
+    assert back.stamp == pytest.approx(12.5) and back.frame_id == frame.frame_id
+    assert back.intrinsics == frame.intrinsics
+    np.testing.assert_array_equal(back.depth, depth)
+    for a, b in zip(frame.instances, back.instances):
+        assert (a.class_id, a.label, a.box, a.track_id) == (b.class_id, b.label, b.box, b.track_id)
+        assert b.score == pytest.approx(a.score)
+        np.testing.assert_array_equal(a.mask, b.mask)
+    full = back.instances[0].full_mask(48, 64)
+    assert full.sum() == 6 and full[21:23, 12:15].all()
+
+
+def test_detection_mask_not_matching_box_is_rejected():
+    det = cv.instance_to_msg(_instance())
+    det.box.width = 5
+    with pytest.raises(cv.ConversionError, match='cropped to the box'):
+        cv.msg_to_instance(det)
+
+
+def test_depth_size_mismatch_is_rejected():
+    frame = DetectionFrame(stamp=1.0, frame_id='cam', instances=[],
+                           depth=np.zeros((10, 10), np.float32),
+                           intrinsics=CameraIntrinsics(5.0, 5.0, 5.0, 5.0, 12, 10))
+    with pytest.raises(cv.ConversionError, match='registered'):
+        cv.msg_to_frame(cv.frame_to_msg(frame))
+
+
+def test_object_roundtrip():
+    R = quaternion_to_rotation(0.0, 0.0, 0.38268343, 0.92387953)
+    pts = RNG.normal(size=(50, 3)).astype(np.float32)
+    rec = ObjectRecord(label='cup', class_id=41, score=0.9, points=pts,
+                       centroid=pts.mean(axis=0).astype(np.float64),
+                       box=OrientedBox(np.array([1.0, 2.0, 3.0]), R, np.array([0.1, 0.2, 0.3])),
+                       frame_id='map', stamp=100.25, track_id=7, id=12, first_seen=90.0,
+                       last_seen=100.25, n_detections=4, confirmed=True, dynamic=False)
+    back = cv.msg_to_object(cv.object_to_msg(rec))
+    np.testing.assert_array_equal(back.points, pts)
+    np.testing.assert_allclose(back.box.R, R, atol=1e-7)
+    np.testing.assert_allclose(back.box.extent, [0.1, 0.2, 0.3])
+    assert (back.label, back.class_id, back.id, back.track_id, back.n_detections) == \
+        ('cup', 41, 12, 7, 4)
+    assert back.confirmed and not back.dynamic
+    assert back.first_seen == pytest.approx(90.0) and back.stamp == pytest.approx(100.25)
+    light = cv.object_to_msg(rec, include_cloud=False)
+    assert light.cloud.width == 0 and len(light.cloud.data) == 0
