@@ -1,0 +1,81 @@
+"""Configuration of the world model and the world node (``config/world.yaml``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import List
+
+from semantic_mapping.cloud import CloudFilterConfig
+
+
+@dataclasses.dataclass
+class WorldConfig:
+    """Parameters of :class:`~semantic_mapping.world.model.WorldModel` and the world node.
+
+    Defaults are identical to ``config/world.yaml``.
+
+    Attributes:
+        frame_id: fixed frame the map is kept in; observations in another frame are refused.
+        search_radius: re-identification candidates have their centroid within this distance of
+            the new observation's centroid, metres (Algorithm 3, line 2).
+        dice_threshold: a candidate with the same label matches when the 3D Dice exceeds this;
+            one with a different label needs twice this (Algorithm 3; thesis: 0.2).
+        dice_cell: occupancy-grid cell size for the Dice, metres.
+        cleaning: how a merged cloud is voxelized and cleaned (as the mapping node does).
+        confirm_detections: an object is confirmed once seen in at least this many frames ...
+        confirm_window: ... within this many seconds; an unconfirmed object whose first
+            observation is older than this is removed by clean-up.
+        dynamic_labels: classes that move (e.g. person): replaced by their latest observation
+            instead of accumulated.
+        dynamic_timeout: a dynamic object not seen for this many seconds is removed by
+            clean-up.
+        publish_rate: rate of ``~objects`` (and of ``~markers`` / ``~map_cloud`` while
+            subscribed), Hz; 0 = off.
+        cleanup_period: period of the clean-up thread, seconds; 0 = only on request.
+        map_dir: directory that ``~save_map`` / ``~load_map`` paths must lie in; the map in it
+            is loaded at start-up when it has an ``objects.json``. Empty = no persistence.
+        autosave_period: save the map to ``map_dir`` every this many seconds; 0 = off.
+        save_on_shutdown: save the map to ``map_dir`` when the node shuts down.
+        marker_text_size: height of the text labels in RViz, metres.
+    """
+
+    frame_id: str = 'map'
+    search_radius: float = 1.0
+    dice_threshold: float = 0.2
+    dice_cell: float = 0.05
+    cleaning: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
+    confirm_detections: int = 3
+    confirm_window: float = 10.0
+    dynamic_labels: List[str] = dataclasses.field(default_factory=lambda: ['person'])
+    dynamic_timeout: float = 3.0
+    publish_rate: float = 1.0
+    cleanup_period: float = 1.0
+    map_dir: str = ''
+    autosave_period: float = 0.0
+    save_on_shutdown: bool = True
+    marker_text_size: float = 0.1
+
+    def __post_init__(self) -> None:
+        def positive(name: str) -> None:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError('%s must be a positive number, got %r' % (name, v))
+
+        def non_negative(name: str) -> None:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError('%s must be >= 0 (0 = off), got %r' % (name, v))
+
+        if not self.frame_id:
+            raise ValueError('frame_id must not be empty')
+        for name in ('search_radius', 'dice_cell', 'confirm_window', 'dynamic_timeout',
+                     'marker_text_size'):
+            positive(name)
+        for name in ('publish_rate', 'cleanup_period', 'autosave_period'):
+            non_negative(name)
+        if not (0.0 <= self.dice_threshold <= 0.5):
+            raise ValueError('dice_threshold must lie in [0, 0.5] (a different label needs twice '
+                             'it), got %r' % self.dice_threshold)
+        if self.confirm_detections < 1:
+            raise ValueError('confirm_detections must be >= 1, got %r' % self.confirm_detections)

@@ -1,0 +1,540 @@
+"""The object map: re-identification, merging, confirmation and clean-up (thesis 5.4; ROS-free).
+
+:class:`WorldModel` keeps :class:`MappedObject` entries under one lock with a scipy KD-tree
+over their centroids. :meth:`WorldModel.update` takes all observations of one frame
+(``types.ObjectRecord``, world frame, already cleaned by the mapping node) and, for each:
+
+- static class: re-identifies it per Algorithm 3 among the objects that existed *before* the
+  frame (candidates with a centroid within ``search_radius``; same label needs
+  Dice > ``dice_threshold``, a different label Dice > 2 x ``dice_threshold``; the candidate with
+  the highest Dice wins), then merges it into the match (concatenate, voxelize and clean with
+  :func:`semantic_mapping.cloud.clean_cloud`, new minimal oriented box, majority label with ties
+  broken by the highest confidence) or inserts a new object (Algorithm 2). Observations of one
+  frame are never matched to each other's new objects; several observations matching one object
+  are merged into it together.
+- dynamic class (``dynamic_labels``): replaces the points of the object of that label with the
+  same track ID, else the nearest one within ``search_radius``, else inserts a new one.
+
+Arrays stored in the map are never modified in place (they are read-only); readers get
+:class:`~semantic_mapping.types.ObjectRecord` snapshots that share them.
+
+Times are the observations' stamps in seconds. Clean-up compares against the latest stamp seen
+(the data clock) unless given ``now``, so a replayed bag behaves as it did live.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import threading
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from semantic_mapping import occupancy
+from semantic_mapping.cloud import as_points, clean_cloud, oriented_box
+from semantic_mapping.types import ObjectRecord, OrientedBox
+from semantic_mapping.world.config import WorldConfig
+
+#: Detection stamps kept per object (enough for any confirmation rule with N <= this).
+STAMP_HISTORY = 64
+
+
+@dataclasses.dataclass
+class LabelVote:
+    """Observations that voted for one label: how many, their best and summed confidence."""
+
+    count: int = 0
+    max_score: float = 0.0
+    total_score: float = 0.0
+    class_id: int = -1
+
+    def add(self, score: float, class_id: int) -> None:
+        self.count += 1
+        self.max_score = max(self.max_score, float(score))
+        self.total_score += float(score)
+        if class_id >= 0:
+            self.class_id = int(class_id)
+
+
+def majority_label(votes: Dict[str, LabelVote]) -> str:
+    """The label with the most votes; ties go to the highest single confidence, then the name."""
+    if not votes:
+        return ''
+    return min(votes.items(), key=lambda kv: (-kv[1].count, -kv[1].max_score, kv[0]))[0]
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+def _valid_box(box: Optional[OrientedBox]) -> bool:
+    if box is None:
+        return False
+    try:
+        c, R, e = (np.asarray(box.center, float), np.asarray(box.R, float),
+                   np.asarray(box.extent, float))
+    except (TypeError, ValueError):
+        return False
+    return (c.shape == (3,) and R.shape == (3, 3) and e.shape == (3,) and np.isfinite(c).all()
+            and np.isfinite(R).all() and np.isfinite(e).all() and bool((e > 0).all())
+            and abs(np.linalg.det(R) - 1.0) < 1e-3)
+
+
+@dataclasses.dataclass
+class MappedObject:
+    """One object of the map.
+
+    Attributes:
+        id: map ID, unique for the map's life (also across save/load).
+        points: (N, 3) float32, metres, world frame, cleaned; read-only.
+        centroid: (3,) float64, mean of ``points``, metres.
+        box: minimal oriented bounding box of ``points`` (a PCA box for degenerate clouds).
+        votes: label -> :class:`LabelVote` of every observation merged in.
+        label: majority label of ``votes``; ``class_id`` its class index (-1 unknown).
+        score: mean confidence of the observations that voted for ``label``, 0..1.
+        track_ids: tracker IDs that observed it (sorted, unique); ``track_id`` the latest.
+        first_seen, last_seen: stamps of the first and latest observation, seconds.
+        n_detections: frames that observed it.
+        stamps: the latest observation stamps (at most :data:`STAMP_HISTORY`), seconds.
+        confirmed: seen in >= ``confirm_detections`` frames within ``confirm_window``.
+        dynamic: its class is dynamic (replaced, not accumulated).
+        frame_id: world frame.
+        keys: occupancy-grid keys of ``points`` for the Dice (derived, not saved).
+    """
+
+    id: int
+    points: np.ndarray
+    centroid: np.ndarray
+    box: OrientedBox
+    votes: Dict[str, LabelVote]
+    label: str = ''
+    class_id: int = -1
+    score: float = 0.0
+    track_ids: List[int] = dataclasses.field(default_factory=list)
+    track_id: int = -1
+    first_seen: float = 0.0
+    last_seen: float = 0.0
+    n_detections: int = 0
+    stamps: List[float] = dataclasses.field(default_factory=list)
+    confirmed: bool = False
+    dynamic: bool = False
+    frame_id: str = 'map'
+    keys: np.ndarray = dataclasses.field(default=None, repr=False, compare=False)  # type: ignore
+
+    def refresh_label(self) -> None:
+        """Recompute ``label``, ``class_id`` and ``score`` from ``votes``."""
+        self.label = majority_label(self.votes)
+        if self.label:
+            v = self.votes[self.label]
+            self.class_id = v.class_id
+            self.score = v.total_score / v.count if v.count else 0.0
+
+    def set_points(self, points: np.ndarray, box: Optional[OrientedBox], cell: float) -> None:
+        """Replace the cloud (float32 (N, 3)); recompute centroid, keys and (if not given) box."""
+        pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
+        self.points = _readonly(pts)
+        self.centroid = pts.astype(np.float64).mean(axis=0) if pts.shape[0] else np.zeros(3)
+        self.keys = _readonly(occupancy.voxel_keys(pts, cell))
+        self.box = box if _valid_box(box) else oriented_box(pts)
+
+    def nbytes(self) -> int:
+        """Bytes held by the arrays of this object (points and keys)."""
+        return int(self.points.nbytes + (self.keys.nbytes if self.keys is not None else 0))
+
+    def to_record(self) -> ObjectRecord:
+        """A snapshot as a ``types.ObjectRecord`` (shares the read-only points)."""
+        return ObjectRecord(
+            label=self.label, class_id=self.class_id, score=float(self.score), points=self.points,
+            centroid=self.centroid.copy(),
+            box=OrientedBox(self.box.center.copy(), self.box.R.copy(), self.box.extent.copy()),
+            frame_id=self.frame_id, stamp=self.last_seen, track_id=self.track_id, id=self.id,
+            first_seen=self.first_seen, last_seen=self.last_seen, n_detections=self.n_detections,
+            confirmed=self.confirmed, dynamic=self.dynamic)
+
+    def copy(self) -> 'MappedObject':
+        """A copy whose mutable fields are independent (arrays are read-only and shared)."""
+        return dataclasses.replace(
+            self, centroid=self.centroid.copy(),
+            box=OrientedBox(self.box.center.copy(), self.box.R.copy(), self.box.extent.copy()),
+            votes={k: dataclasses.replace(v) for k, v in self.votes.items()},
+            track_ids=list(self.track_ids), stamps=list(self.stamps))
+
+
+@dataclasses.dataclass
+class UpdateResult:
+    """What one :meth:`WorldModel.update` did.
+
+    Attributes:
+        assigned: per observation, the ID it went to (None if rejected).
+        inserted, merged, replaced: IDs of new objects, of static objects that merged
+            observations, of dynamic objects replaced by their latest observation.
+        rejected: per rejected observation, why.
+    """
+
+    assigned: List[Optional[int]] = dataclasses.field(default_factory=list)
+    inserted: List[int] = dataclasses.field(default_factory=list)
+    merged: List[int] = dataclasses.field(default_factory=list)
+    replaced: List[int] = dataclasses.field(default_factory=list)
+    rejected: List[str] = dataclasses.field(default_factory=list)
+
+
+class _Obs:
+    """An observation prepared outside the lock: finite points, centroid, keys."""
+
+    __slots__ = ('rec', 'points', 'centroid', 'keys', 'stamp', 'dynamic')
+
+    def __init__(self, rec: ObjectRecord, points: np.ndarray, cell: float, stamp: float,
+                 dynamic: bool):
+        self.rec = rec
+        self.points = points
+        self.centroid = points.astype(np.float64).mean(axis=0)
+        self.keys = occupancy.voxel_keys(points, cell)
+        self.stamp = stamp
+        self.dynamic = dynamic
+
+
+class WorldModel:
+    """The object map, thread-safe under one lock (every public method takes it)."""
+
+    def __init__(self, cfg: Optional[WorldConfig] = None):
+        self.cfg = cfg or WorldConfig()
+        self._lock = threading.RLock()
+        self._objects: Dict[int, MappedObject] = collections.OrderedDict()
+        self._next_id = 1
+        self._clock = 0.0
+        self._dynamic = set(self.cfg.dynamic_labels)
+        self._tree: Optional[cKDTree] = None
+        self._tree_ids = np.zeros(0, dtype=np.int64)
+
+    # ------------------------------------------------------------------------------ basics
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._objects)
+
+    @property
+    def clock(self) -> float:
+        """Latest observation stamp seen, seconds (0 before the first)."""
+        with self._lock:
+            return self._clock
+
+    @property
+    def next_id(self) -> int:
+        with self._lock:
+            return self._next_id
+
+    def ids(self) -> List[int]:
+        with self._lock:
+            return list(self._objects)
+
+    def is_dynamic(self, label: str) -> bool:
+        return label in self._dynamic
+
+    def _rebuild_tree(self) -> None:
+        if not self._objects:
+            self._tree, self._tree_ids = None, np.zeros(0, dtype=np.int64)
+            return
+        self._tree_ids = np.fromiter(self._objects.keys(), dtype=np.int64, count=len(self._objects))
+        self._tree = cKDTree(np.stack([o.centroid for o in self._objects.values()]))
+
+    def _near(self, centroid: np.ndarray, radius: float) -> Tuple[np.ndarray, np.ndarray]:
+        """IDs and distances of objects with a centroid within ``radius`` (tree order)."""
+        if self._tree is None:
+            return np.zeros(0, np.int64), np.zeros(0)
+        idx = np.asarray(self._tree.query_ball_point(centroid, radius), dtype=np.int64)
+        if idx.size == 0:
+            return np.zeros(0, np.int64), np.zeros(0)
+        d = np.linalg.norm(self._tree.data[idx] - centroid, axis=1)
+        return self._tree_ids[idx], d
+
+    # ------------------------------------------------------------------------------ update
+    def _prepare(self, observations: Sequence[ObjectRecord], stamp: Optional[float],
+                 result: UpdateResult) -> List[Optional[_Obs]]:
+        cfg = self.cfg
+        out: List[Optional[_Obs]] = []
+        for rec in observations:
+            t = float(stamp) if stamp is not None else float(rec.stamp)
+            try:
+                pts = as_points(rec.points)
+            except ValueError as exc:
+                result.rejected.append('%r: %s' % (rec.label, exc))
+                out.append(None)
+                continue
+            if not math.isfinite(t):
+                result.rejected.append('%r: stamp is not finite' % rec.label)
+                out.append(None)
+            elif not rec.label:
+                result.rejected.append('observation without a label')
+                out.append(None)
+            elif pts.shape[0] < cfg.cleaning.min_points:
+                result.rejected.append('%r: %d points, fewer than cleaning.min_points=%d'
+                                       % (rec.label, pts.shape[0], cfg.cleaning.min_points))
+                out.append(None)
+            else:
+                out.append(_Obs(rec, pts, cfg.dice_cell, t, rec.label in self._dynamic))
+        return out
+
+    def _reidentify(self, ob: _Obs) -> Optional[int]:
+        """Algorithm 3 with the best candidate: the static object with the highest Dice that
+        passes the label-dependent threshold, or None."""
+        thr = self.cfg.dice_threshold
+        ids, dist = self._near(ob.centroid, self.cfg.search_radius)
+        best, best_key = None, None
+        for oid, d in zip(ids.tolist(), dist.tolist()):
+            obj = self._objects[oid]
+            if obj.dynamic:
+                continue
+            dice = occupancy.dice_keys(ob.keys, obj.keys)
+            need = thr if obj.label == ob.rec.label else 2.0 * thr
+            if dice > need:
+                key = (dice, -d)
+                if best_key is None or key > best_key:
+                    best, best_key = oid, key
+        return best
+
+    def _match_dynamic(self, ob: _Obs, taken: set) -> Optional[int]:
+        ids, dist = self._near(ob.centroid, self.cfg.search_radius)
+        same = [(d, oid) for oid, d in zip(ids.tolist(), dist.tolist())
+                if oid not in taken and self._objects[oid].dynamic
+                and self._objects[oid].label == ob.rec.label]
+        tid = int(ob.rec.track_id)
+        if tid >= 0:
+            for oid, obj in self._objects.items():
+                if obj.dynamic and oid not in taken and obj.track_id == tid \
+                        and obj.label == ob.rec.label:
+                    return oid
+        return min(same)[1] if same else None
+
+    def _observe(self, obj: MappedObject, obs: Sequence[_Obs]) -> None:
+        """Votes, tracks, stamps and confirmation of ``obj`` for one frame's observations."""
+        for ob in obs:
+            obj.votes.setdefault(ob.rec.label, LabelVote()).add(ob.rec.score, ob.rec.class_id)
+            if ob.rec.track_id >= 0:
+                obj.track_id = int(ob.rec.track_id)
+                if obj.track_id not in obj.track_ids:
+                    obj.track_ids = sorted(obj.track_ids + [obj.track_id])
+        t = max(ob.stamp for ob in obs)
+        if not obj.stamps or t != obj.stamps[-1]:
+            obj.n_detections += 1
+            obj.stamps = (obj.stamps + [t])[-STAMP_HISTORY:]
+        obj.last_seen = max(obj.last_seen, t)
+        obj.first_seen = min(obj.first_seen, t)
+        n = self.cfg.confirm_detections
+        if not obj.confirmed and len(obj.stamps) >= n \
+                and obj.stamps[-1] - obj.stamps[-n] <= self.cfg.confirm_window:
+            obj.confirmed = True
+        obj.refresh_label()
+
+    def _new_object(self, ob: _Obs) -> MappedObject:
+        obj = MappedObject(id=self._next_id, points=ob.points, centroid=ob.centroid,
+                           box=OrientedBox.empty(), votes={}, first_seen=ob.stamp,
+                           last_seen=ob.stamp, dynamic=ob.dynamic, frame_id=self.cfg.frame_id)
+        self._next_id += 1
+        obj.set_points(ob.points, ob.rec.box, self.cfg.dice_cell)
+        self._observe(obj, [ob])
+        return obj
+
+    def update(self, observations: Sequence[ObjectRecord],
+               stamp: Optional[float] = None) -> UpdateResult:
+        """Add one frame's observations to the map (Algorithm 2 for each, as one batch).
+
+        Args:
+            observations: the frame's objects, points (N, 3) metres in ``cfg.frame_id``.
+            stamp: the frame's time, seconds; None uses each observation's ``stamp``.
+
+        Returns:
+            :class:`UpdateResult`. Observations with fewer than ``cleaning.min_points`` finite
+            points, no label or a non-finite stamp are rejected (listed with the reason).
+        """
+        result = UpdateResult()
+        prepared = self._prepare(observations, stamp, result)
+        with self._lock:
+            if stamp is not None and math.isfinite(float(stamp)):
+                self._clock = max(self._clock, float(stamp))
+            # 1. match everything against the map as it was before this frame
+            targets: List[Optional[int]] = []
+            taken: set = set()
+            for ob in prepared:
+                if ob is None:
+                    targets.append(None)
+                    continue
+                self._clock = max(self._clock, ob.stamp)
+                if ob.dynamic:
+                    oid = self._match_dynamic(ob, taken)
+                    if oid is not None:
+                        taken.add(oid)
+                else:
+                    oid = self._reidentify(ob)
+                targets.append(oid)
+            # 2. apply: merges grouped per object, replacements, then inserts
+            groups: Dict[int, List[_Obs]] = collections.OrderedDict()
+            for ob, oid in zip(prepared, targets):
+                if ob is not None and oid is not None:
+                    groups.setdefault(oid, []).append(ob)
+            for oid, obs in groups.items():
+                obj = self._objects[oid]
+                if obj.dynamic:
+                    ob = obs[-1]
+                    obj.set_points(ob.points, ob.rec.box, self.cfg.dice_cell)
+                    result.replaced.append(oid)
+                else:
+                    merged, _ = clean_cloud(np.concatenate([obj.points] + [o.points for o in obs]),
+                                            self.cfg.cleaning)
+                    if merged.shape[0] >= self.cfg.cleaning.min_points:
+                        obj.set_points(merged, None, self.cfg.dice_cell)
+                    result.merged.append(oid)
+                self._observe(obj, obs)
+            for i, (ob, oid) in enumerate(zip(prepared, targets)):
+                if ob is None:
+                    result.assigned.append(None)
+                elif oid is not None:
+                    result.assigned.append(oid)
+                else:
+                    obj = self._new_object(ob)
+                    self._objects[obj.id] = obj
+                    result.inserted.append(obj.id)
+                    result.assigned.append(obj.id)
+            if groups or result.inserted:
+                self._rebuild_tree()
+        return result
+
+    # ------------------------------------------------------------------------------ reading
+    def query(self, center: Sequence[float], radius: float, label: str = '',
+              confirmed_only: bool = False) -> List[ObjectRecord]:
+        """Objects whose centroid lies within ``radius`` of ``center``, nearest first.
+
+        Args:
+            center: (3,) metres, world frame, finite.
+            radius: metres, > 0 (may be infinite: every object).
+            label: only this label; '' = any.
+
+        Raises:
+            ValueError: non-finite center, NaN or non-positive radius (the map is unchanged).
+        """
+        c = np.asarray(center, dtype=np.float64).reshape(-1)
+        if c.shape != (3,) or not np.isfinite(c).all():
+            raise ValueError('query center must be 3 finite numbers (metres), got %s'
+                             % (c.tolist(),))
+        r = float(radius)
+        if math.isnan(r) or r <= 0.0:
+            raise ValueError('query radius must be a positive number of metres, got %r' % radius)
+        with self._lock:
+            if self._tree is None:
+                return []
+            if math.isinf(r):
+                ids = self._tree_ids
+                d = np.linalg.norm(self._tree.data - c, axis=1)
+            else:
+                ids, d = self._near(c, r)
+            order = np.argsort(d, kind='stable')
+            out = []
+            for k in order.tolist():
+                obj = self._objects[int(ids[k])]
+                if label and obj.label != label:
+                    continue
+                if confirmed_only and not obj.confirmed:
+                    continue
+                out.append(obj.to_record())
+            return out
+
+    def get_all(self, confirmed_only: bool = False) -> List[ObjectRecord]:
+        """Every object (ordered by ID) as a snapshot."""
+        with self._lock:
+            return [o.to_record() for _, o in sorted(self._objects.items())
+                    if o.confirmed or not confirmed_only]
+
+    def get(self, oid: int) -> Optional[ObjectRecord]:
+        with self._lock:
+            o = self._objects.get(int(oid))
+            return o.to_record() if o is not None else None
+
+    def objects(self) -> List[MappedObject]:
+        """Independent copies of every object, ordered by ID (for saving or inspection)."""
+        with self._lock:
+            return [o.copy() for _, o in sorted(self._objects.items())]
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the stored arrays (points and occupancy keys)."""
+        with self._lock:
+            return sum(o.nbytes() for o in self._objects.values())
+
+    # ------------------------------------------------------------------------------ changes
+    def remove(self, ids: Iterable[int]) -> Tuple[List[int], List[int]]:
+        """Remove objects by ID (duplicates ignored). Returns (removed, not_found)."""
+        removed, not_found = [], []
+        with self._lock:
+            for oid in dict.fromkeys(int(i) for i in ids):
+                if self._objects.pop(oid, None) is not None:
+                    removed.append(oid)
+                else:
+                    not_found.append(oid)
+            if removed:
+                self._rebuild_tree()
+        return removed, not_found
+
+    def clean_up(self, now: Optional[float] = None) -> List[int]:
+        """Remove unconfirmed objects first seen more than ``confirm_window`` ago and dynamic
+        objects not seen for ``dynamic_timeout``; returns their IDs (sorted).
+
+        Args:
+            now: seconds; None = the latest observation stamp (data clock).
+        """
+        cfg = self.cfg
+        with self._lock:
+            t = self._clock if now is None else float(now)
+            stale = [oid for oid, o in self._objects.items()
+                     if (not o.confirmed and t - o.first_seen > cfg.confirm_window)
+                     or (o.dynamic and t - o.last_seen > cfg.dynamic_timeout)]
+            for oid in stale:
+                del self._objects[oid]
+            if stale:
+                self._rebuild_tree()
+            return sorted(stale)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._objects.clear()
+            self._rebuild_tree()
+
+    def load(self, objects: Sequence[MappedObject], replace: bool = True,
+             next_id: int = 0) -> List[int]:
+        """Put loaded objects into the map (all or nothing).
+
+        Args:
+            objects: e.g. from :func:`semantic_mapping.world.persistence.load_map`.
+            replace: True: they replace the map and keep their IDs; False: they are added, and
+                any whose ID is already taken gets a new one.
+            next_id: the saved map's next free ID (IDs never repeat after a load).
+
+        Returns:
+            The IDs the objects have in the map, in input order.
+        """
+        prepared = []
+        for o in objects:
+            o = o.copy()
+            o.dynamic = o.label in self._dynamic if o.label else o.dynamic
+            o.frame_id = self.cfg.frame_id
+            o.set_points(o.points, o.box, self.cfg.dice_cell)
+            prepared.append(o)
+        with self._lock:
+            if replace:
+                self._objects.clear()
+                self._next_id = max(self._next_id, 1)
+            ids = []
+            used = set(self._objects)
+            top = max([self._next_id - 1, int(next_id) - 1] + [o.id for o in prepared] + list(used))
+            for o in prepared:
+                if o.id <= 0 or o.id in used:
+                    top += 1
+                    o.id = top
+                used.add(o.id)
+                ids.append(o.id)
+            for o in prepared:
+                self._objects[o.id] = o
+            self._objects = collections.OrderedDict(sorted(self._objects.items()))
+            self._next_id = top + 1
+            self._rebuild_tree()
+            return ids

@@ -1,0 +1,322 @@
+"""World model: re-identification, merging, labels, confirmation, dynamic classes, concurrency."""
+
+import os
+import threading
+
+import numpy as np
+import pytest
+
+from semantic_mapping import occupancy
+from semantic_mapping.config import ConfigError, config_from_dict, load_yaml
+from semantic_mapping.types import ObjectRecord, OrientedBox
+from semantic_mapping.world import LabelVote, WorldConfig, WorldModel, majority_label
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def box_surface(center, size=(0.4, 0.4, 0.8), step=0.03, seed=0):
+    """Points on the six faces of an axis-aligned box, about ``step`` apart (a voxelized scan)."""
+    size = np.asarray(size, dtype=np.float64)
+    lin = [np.linspace(-s / 2, s / 2, int(round(s / step)) + 1) for s in size]
+    faces = []
+    for ax in range(3):
+        u, v = [i for i in range(3) if i != ax]
+        gu, gv = np.meshgrid(lin[u], lin[v], indexing='ij')
+        for sign in (-0.5, 0.5):
+            f = np.zeros((gu.size, 3))
+            f[:, u], f[:, v], f[:, ax] = gu.ravel(), gv.ravel(), sign * size[ax]
+            faces.append(f)
+    pts = np.unique(np.round(np.vstack(faces), 6), axis=0)
+    pts += np.random.default_rng(seed).normal(0, 0.002, pts.shape)
+    return (pts + np.asarray(center)).astype(np.float32)
+
+
+def obs(points, label='chair', score=0.8, track_id=-1, class_id=56):
+    pts = np.asarray(points, dtype=np.float32)
+    # the world model computes centroids itself; the message's centroid is not used
+    return ObjectRecord(label=label, class_id=class_id, score=score, points=pts,
+                        centroid=np.zeros(3), box=OrientedBox.empty(), track_id=track_id)
+
+
+@pytest.fixture
+def world():
+    return WorldModel(WorldConfig())
+
+
+# ------------------------------------------------------------------------------------ config
+
+def test_defaults_match_yaml():
+    from_yaml = config_from_dict(WorldConfig, load_yaml(os.path.join(ROOT, 'config', 'world.yaml')))
+    assert from_yaml == WorldConfig()
+
+
+@pytest.mark.parametrize('key,value', [('dice_threshold', 0.7), ('search_radius', 0.0),
+                                       ('confirm_detections', 0), ('dice_cell', -1.0),
+                                       ('autosave_period', -2.0)])
+def test_bad_config_rejected(key, value):
+    with pytest.raises(ConfigError, match=key):
+        config_from_dict(WorldConfig, {key: value})
+
+
+# ------------------------------------------------------------------------- re-identification
+
+def test_two_partial_views_merge(world):
+    full = box_surface([2.0, 1.0, 0.4])
+    left = full[full[:, 0] < 2.05]
+    right = full[full[:, 0] > 1.95]
+    assert occupancy.dice(left, right, 0.05) > 0.2
+    r1 = world.update([obs(left)], stamp=1.0)
+    r2 = world.update([obs(right)], stamp=2.0)
+    assert r2.merged == r1.inserted and len(world) == 1
+    o = world.get_all()[0]
+    assert o.n_detections == 2
+    # the merged cloud covers both halves and the box spans the whole object
+    assert o.points[:, 0].min() < 1.83 and o.points[:, 0].max() > 2.17
+    assert np.sort(o.box.extent) == pytest.approx(np.sort([0.4, 0.4, 0.8]), abs=0.06)
+    np.testing.assert_allclose(o.centroid, [2.0, 1.0, 0.4], atol=0.05)
+
+
+def test_same_label_neighbours_stay_apart(world):
+    a = box_surface([0.0, 0.0, 0.4])
+    b = box_surface([0.7, 0.0, 0.4], seed=1)       # 0.3 m gap between 0.4 m wide chairs
+    world.update([obs(a)], stamp=1.0)
+    world.update([obs(b)], stamp=1.1)
+    world.update([obs(a, score=0.7), obs(b, score=0.9)], stamp=1.2)
+    objs = world.get_all()
+    assert len(objs) == 2
+    assert [o.n_detections for o in objs] == [2, 2]
+    xs = sorted(o.centroid[0] for o in objs)
+    assert xs == pytest.approx([0.0, 0.7], abs=0.03)
+
+
+def _partial(full, fraction):
+    """The part of ``full`` with the lowest x covering about ``fraction`` of its cells."""
+    return full[full[:, 0] <= np.quantile(full[:, 0], fraction)]
+
+
+def test_misclassified_view_needs_double_threshold():
+    full = box_surface([0.0, 0.0, 0.4])
+    weak = _partial(full, 0.15)      # Dice with the stored object between thr and 2 thr
+    strong = _partial(full, 0.8)     # Dice above 2 thr
+    d_weak = occupancy.dice(full, weak, 0.05)
+    d_strong = occupancy.dice(full, strong, 0.05)
+    assert 0.2 < d_weak < 0.4 < d_strong
+
+    w = WorldModel()
+    w.update([obs(full)], stamp=0.0)
+    r = w.update([obs(weak, label='couch', class_id=57)], stamp=1.0)
+    assert r.inserted and len(w) == 2               # different label: 0.2 < Dice <= 0.4 is not enough
+
+    w = WorldModel()
+    w.update([obs(full)], stamp=0.0)
+    r = w.update([obs(weak)], stamp=1.0)
+    assert r.merged and len(w) == 1                 # the same view with the right label merges
+
+    w = WorldModel()
+    w.update([obs(full)], stamp=0.0)
+    w.update([obs(full, score=0.6)], stamp=0.5)
+    r = w.update([obs(strong, label='couch', class_id=57, score=0.95)], stamp=1.0)
+    assert r.merged and len(w) == 1
+    o = w.get_all()[0]
+    assert o.label == 'chair' and o.class_id == 56  # 2 chair votes beat 1 couch vote
+
+
+def test_best_candidate_wins_not_first(world):
+    a = box_surface([0.0, 0.0, 0.4])
+    b = box_surface([0.5, 0.0, 0.4], seed=2)
+    world.update([obs(a)], stamp=0.0)
+    world.update([obs(b)], stamp=0.0)
+    assert len(world) == 2
+    both = np.vstack([a, b])
+    new = both[(both[:, 0] > 0.12)]                 # a sliver of a, all of b
+    da, db = occupancy.dice(new, a, 0.05), occupancy.dice(new, b, 0.05)
+    assert 0.2 < da < db
+    r = world.update([obs(new)], stamp=1.0)
+    assert r.merged == [2]
+
+
+def test_one_frame_never_merges_into_its_own_new_objects(world):
+    a = box_surface([0.0, 0.0, 0.4])
+    r = world.update([obs(a), obs(a + 0.01, score=0.7)], stamp=0.0)
+    assert len(r.inserted) == 2 and len(world) == 2
+    # two observations of one frame matching one existing object both merge into it
+    r = world.update([obs(a[a[:, 0] < 0.05]), obs(a[a[:, 0] > -0.05])], stamp=1.0)
+    assert r.merged == [1] and r.assigned == [1, 1] and len(world) == 2
+    o = world.get(1)
+    assert o.n_detections == 2                      # one frame counts once
+
+
+def test_kdtree_follows_merges_and_removals(world):
+    a = box_surface([3.0, 0.0, 0.4])
+    world.update([obs(a[a[:, 0] < 2.9])], stamp=0.0)
+    c0 = world.get(1).centroid
+    world.update([obs(a)], stamp=1.0)
+    c1 = world.get(1).centroid
+    assert c1[0] > c0[0] + 0.03
+    assert [o.id for o in world.query(c1, 0.02)] == [1]
+    assert world.remove([1]) == ([1], [])
+    assert world.query(c1, 10.0) == []
+    a2 = world.update([obs(a)], stamp=2.0)
+    assert a2.inserted == [2]                      # IDs are not reused
+
+
+def test_rejected_observations(world):
+    bad_nan = np.full((50, 3), np.nan, dtype=np.float32)
+    r = world.update([obs(np.zeros((0, 3))), obs(bad_nan), obs(box_surface([0, 0, 0]), label=''),
+                      obs(np.zeros((3, 3)))], stamp=0.0)
+    assert r.assigned == [None] * 4 and len(r.rejected) == 4 and len(world) == 0
+    assert 'min_points' in r.rejected[0]
+
+
+# ----------------------------------------------------------------------------------- labels
+
+def test_majority_label_and_tie_break():
+    votes = {'chair': LabelVote(1, 0.6, 0.6), 'table': LabelVote(1, 0.9, 0.9)}
+    assert majority_label(votes) == 'table'         # tie: highest confidence
+    votes['chair'].add(0.5, 56)
+    assert majority_label(votes) == 'chair'         # majority
+    assert majority_label({}) == ''
+
+
+def test_label_votes_through_merges(world):
+    a = box_surface([0.0, 0.0, 0.4])
+    world.update([obs(a, label='chair', score=0.6, class_id=56)], stamp=0.0)
+    world.update([obs(a, label='couch', score=0.9, class_id=57)], stamp=1.0)
+    o = world.get(1)
+    assert (o.label, o.class_id, o.score) == ('couch', 57, pytest.approx(0.9))
+    world.update([obs(a, label='chair', score=0.7, class_id=56)], stamp=2.0)
+    o = world.get(1)
+    assert (o.label, o.class_id, o.score) == ('chair', 56, pytest.approx(0.65))
+
+
+# ------------------------------------------------------------------ confirmation, clean-up
+
+def test_confirmation_and_cleanup_timing():
+    w = WorldModel(WorldConfig(confirm_detections=3, confirm_window=10.0))
+    a = box_surface([0.0, 0.0, 0.4])
+    b = box_surface([5.0, 0.0, 0.4], seed=3)
+    w.update([obs(a), obs(b)], stamp=100.0)
+    w.update([obs(a)], stamp=101.0)
+    assert not w.get(1).confirmed
+    w.update([obs(a)], stamp=102.0)
+    assert w.get(1).confirmed and not w.get(2).confirmed
+    assert w.clean_up(now=109.9) == []              # b is 9.9 s old: kept
+    assert w.clean_up(now=110.1) == [2]             # b is older than the window: gone
+    assert w.ids() == [1]                           # confirmed objects stay
+    assert w.clean_up(now=1e6) == []
+
+
+def test_sparse_sightings_do_not_confirm():
+    w = WorldModel(WorldConfig(confirm_detections=3, confirm_window=10.0))
+    a = box_surface([0.0, 0.0, 0.4])
+    for t in (0.0, 6.0, 12.0):
+        w.update([obs(a)], stamp=t)
+    assert w.get(1).n_detections == 3 and not w.get(1).confirmed
+    assert w.clean_up() == [1]                      # data clock 12.0 > first_seen + 10
+
+
+def test_dynamic_objects_replaced_and_timed_out():
+    w = WorldModel(WorldConfig(dynamic_labels=['person'], dynamic_timeout=3.0,
+                               confirm_detections=1))
+    p0 = box_surface([0.0, 0.0, 0.9], size=(0.4, 0.3, 1.7))
+    p1 = p0 + np.array([0.4, 0.0, 0.0], dtype=np.float32)     # walked 0.4 m
+    chair = box_surface([3.0, 0.0, 0.4])
+    w.update([obs(p0, label='person', class_id=0, track_id=7), obs(chair)], stamp=10.0)
+    r = w.update([obs(p1, label='person', class_id=0, track_id=7)], stamp=11.0)
+    assert r.replaced == [1] and len(w) == 2
+    person = w.get(1)
+    assert person.dynamic and person.n_detections == 2
+    np.testing.assert_array_equal(person.points, p1)          # latest view, not accumulated
+    # a person observation never merges into the static chair, even overlapping it
+    r = w.update([obs(chair, label='person', class_id=0)], stamp=11.5)
+    assert r.inserted == [3]
+    assert w.clean_up(now=13.9) == []
+    assert w.clean_up(now=14.1) == [1]                        # unseen > 3 s
+    assert w.clean_up(now=14.6) == [3]
+    assert w.ids() == [2]
+
+
+# ------------------------------------------------------------------------ query and remove
+
+def test_query_nearest_first_with_filters(world):
+    cfg_objs = [([0.0, 0.0, 0.4], 'chair'), ([1.0, 0.0, 0.4], 'table'), ([2.0, 0.0, 0.4], 'chair'),
+                ([9.0, 0.0, 0.4], 'chair')]
+    for i, (c, label) in enumerate(cfg_objs):
+        world.update([obs(box_surface(c, seed=i), label=label)], stamp=float(i))
+    res = world.query([2.1, 0.0, 0.4], 2.5)
+    assert [o.id for o in res] == [3, 2, 1]
+    assert [o.id for o in world.query([2.1, 0.0, 0.4], 2.5, label='chair')] == [3, 1]
+    assert world.query([2.1, 0.0, 0.4], 2.5, confirmed_only=True) == []
+    assert [o.id for o in world.query([0, 0, 0], float('inf'))] == [1, 2, 3, 4]
+    for bad in (float('nan'), -1.0, 0.0):
+        with pytest.raises(ValueError, match='radius'):
+            world.query([0, 0, 0], bad)
+    with pytest.raises(ValueError, match='center'):
+        world.query([0, float('nan'), 0], 1.0)
+    assert len(world) == 4
+
+
+def test_remove_reports_unknown_ids(world):
+    world.update([obs(box_surface([0, 0, 0.4]))], stamp=0.0)
+    assert world.remove([1, 1, 42]) == ([1], [42])
+    assert world.remove([1]) == ([], [1])
+    assert len(world) == 0
+
+
+def test_snapshots_are_independent(world):
+    world.update([obs(box_surface([0, 0, 0.4]))], stamp=0.0)
+    rec = world.get(1)
+    with pytest.raises(ValueError):
+        rec.points[0, 0] = 5.0                       # stored arrays are read-only
+    rec.centroid[0] = 99.0
+    assert world.get(1).centroid[0] != 99.0
+
+
+# ------------------------------------------------------------------------------ concurrency
+
+def test_concurrent_readers_and_removers_while_frames_stream():
+    w = WorldModel(WorldConfig(confirm_detections=1))
+    rng = np.random.default_rng(5)
+    base = box_surface([0, 0, 0.4], size=(0.3, 0.3, 0.3), step=0.04)
+    errors, removed = [], []
+    stop = threading.Event()
+
+    def reader():
+        try:
+            while not stop.is_set():
+                objs = w.get_all()
+                ids = [o.id for o in objs]
+                assert ids == sorted(set(ids))
+                for o in w.query([2.0, 2.0, 0.4], 3.0):
+                    assert o.points.shape[1] == 3
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    def remover():
+        try:
+            while not stop.is_set():
+                ids = w.ids()
+                if ids:
+                    r, _ = w.remove([ids[0]])
+                    removed.extend(r)
+        except Exception as exc:  # noqa: BLE001
+            errors.append(exc)
+
+    threads = [threading.Thread(target=reader), threading.Thread(target=reader),
+               threading.Thread(target=remover)]
+    for t in threads:
+        t.start()
+    inserted = set()
+    try:
+        for frame in range(40):
+            centres = rng.uniform(0, 4, (3, 3)) * [1, 1, 0] + [0, 0, 0.4]
+            r = w.update([obs(base + c.astype(np.float32)) for c in centres], stamp=float(frame))
+            inserted.update(r.inserted)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(10)
+    assert not errors, errors
+    assert len(removed) == len(set(removed))
+    assert set(w.ids()) == inserted - set(removed)
+    assert len(w) == len(inserted) - len(removed)
