@@ -1,0 +1,11 @@
+"""Instance segmentation and tracking for the detection node (ROS-free).
+
+- :mod:`.config`: :class:`DetectionConfig`, defaults identical to ``config/detection.yaml``.
+- :mod:`.yolo`: a YOLOv8-seg ONNX model on onnxruntime (:class:`YoloSegmenter`).
+- :mod:`.decoder`: letterbox pre-processing and the output decoder (boxes, classes, scores,
+  masks in the original image's pixels), NMS.
+- :mod:`.bytetrack`: ByteTrack (Kalman filter, two-stage association).
+- :mod:`.backend`: the backend interface the node uses and :func:`make_backend`.
+- :mod:`.pipeline`: backend + tracker + per-stage timing, one call per frame.
+- :mod:`.draw`: the annotated debug image.
+"""
