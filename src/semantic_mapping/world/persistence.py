@@ -252,14 +252,13 @@ def recover(path: str) -> None:
     path = os.path.abspath(path)
     tmp, old = _siblings(path)
     if os.path.isdir(old):
+        if not os.path.exists(path) and os.path.isfile(os.path.join(tmp, INDEX)):
+            os.rename(tmp, path)              # crashed between the two renames: new map wins
         if not os.path.exists(path):
-            if os.path.isfile(os.path.join(tmp, INDEX)):
-                os.rename(tmp, path)          # crashed between the two renames: new map wins
-            else:
-                os.rename(old, path)          # nothing new to install: the old map comes back
-                return
-        _move_foreign(old, path)
-        shutil.rmtree(old, ignore_errors=True)
+            os.rename(old, path)              # nothing new to install: the old map comes back
+        else:
+            _move_foreign(old, path)
+            shutil.rmtree(old, ignore_errors=True)
     if os.path.isdir(tmp):
         shutil.rmtree(tmp, ignore_errors=True)  # an unfinished save: discard it
 
@@ -294,10 +293,12 @@ def save_map(path: str, objects: Sequence[MappedObject], frame_id: str = 'map',
         top = max([int(next_id) - 1] + [int(o.id) for o in objects] + [0])
         doc = {'format': FORMAT, 'version': VERSION, 'frame_id': frame_id,
                'next_id': top + 1, 'objects': entries}
-        with open(os.path.join(tmp, INDEX), 'w', encoding='utf-8') as f:
+        part = os.path.join(tmp, INDEX + '.part')   # the index appears complete or not at all
+        with open(part, 'w', encoding='utf-8') as f:
             json.dump(doc, f, indent=1)
             f.flush()
             os.fsync(f.fileno())
+        os.replace(part, os.path.join(tmp, INDEX))
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
