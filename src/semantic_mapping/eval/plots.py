@@ -1,0 +1,183 @@
+"""PNG plots of an evaluation (matplotlib's object API with the Agg canvas; no pyplot, no display).
+
+- ``map_vs_tau.png``: mAP and mLP against the Dice threshold (thesis Figure 7.1).
+- ``prf_vs_tau.png``: macro precision, recall and F1 against the threshold (Figure 7.2).
+- ``ap_per_class.png``: AP of each class at the focus threshold.
+- ``topdown.png``: the reference cloud from above with the map's object clouds, the annotated
+  boxes (black) and the map's boxes (green: true positive at the focus threshold, red: not).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import TYPE_CHECKING, Dict, List, Optional, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from semantic_mapping.eval.labelcloud import LabelBox
+
+if TYPE_CHECKING:
+    from semantic_mapping.eval.evaluate import EvalResult
+
+#: Most reference points drawn in the top-down picture (an even subsample beyond that).
+MAX_REFERENCE_POINTS = 200000
+
+
+def _figure(w: float = 6.4, h: float = 4.0) -> Figure:
+    fig = Figure(figsize=(w, h), dpi=120)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: str) -> str:
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def hull_2d(points: np.ndarray) -> np.ndarray:
+    """Convex hull (counter-clockwise, (K, 2)) of 2-D points (monotone chain; tolerates
+    degenerate input: returns the distinct points it has)."""
+    pts = np.unique(np.asarray(points, dtype=np.float64).reshape(-1, 2), axis=0)
+    if pts.shape[0] < 3:
+        return pts
+
+    def half(seq: Sequence[np.ndarray]) -> List[np.ndarray]:
+        out: List[np.ndarray] = []
+        for p in seq:
+            while len(out) >= 2 and np.cross(out[-1] - out[-2], p - out[-2]) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower = half(list(pts))
+    upper = half(list(pts[::-1]))
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _footprint(box: object, label: str = '') -> np.ndarray:
+    b = box if isinstance(box, LabelBox) else LabelBox.from_oriented_box(label, box)  # type: ignore[arg-type]
+    h = hull_2d(b.vertices()[:, :2])
+    return np.vstack([h, h[:1]]) if h.shape[0] else h
+
+
+def _class_colors(classes: Sequence[str]) -> Dict[str, tuple]:
+    from matplotlib import colormaps
+    cmap = colormaps['tab20']
+    return {c: cmap(i % 20) for i, c in enumerate(classes)}
+
+
+def plot_map_vs_tau(res: EvalResult, path: str) -> str:
+    taus = [r.tau for r in res.per_threshold]
+    fig = _figure()
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(taus, [r.mAP for r in res.per_threshold], 'o-', label='mAP')
+    ax.plot(taus, [r.mLP for r in res.per_threshold], 's--', label='mLP')
+    ax.set_xlabel('Dice threshold tau')
+    ax.set_ylabel('score')
+    ax.set_ylim(0.0, 1.02)
+    ax.set_title('mAP vs Dice threshold')
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
+def plot_prf_vs_tau(res: EvalResult, path: str) -> str:
+    per = res.per_threshold
+    taus = [r.tau for r in per]
+    fig = _figure()
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(taus, [r.precision for r in per], 'o-', label='precision')
+    ax.plot(taus, [r.recall for r in per], 's-', label='recall')
+    ax.plot(taus, [r.f1 for r in per], '^-', label='F1')
+    ax.set_xlabel('Dice threshold tau')
+    ax.set_ylabel('macro average')
+    ax.set_ylim(0.0, 1.02)
+    ax.set_title('Precision, recall, F1 vs Dice threshold')
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
+def plot_ap_per_class(res: EvalResult, path: str) -> str:
+    tau = res.config.focus_tau
+    focus = res.at(tau)
+    classes = list(res.classes)
+    aps = [focus.classes[c].ap for c in classes]
+    fig = _figure(max(6.4, 0.45 * len(classes) + 2.0), 4.0)
+    ax = fig.add_subplot(1, 1, 1)
+    x = np.arange(len(classes))
+    bars = ax.bar(x, aps, color='tab:blue')
+    for b, c in zip(bars, classes):
+        k = focus.classes[c]
+        ax.text(b.get_x() + b.get_width() / 2, b.get_height() + 0.01, '%d/%d' % (k.tp, k.n_gt),
+                ha='center', va='bottom', fontsize=7)
+    ax.set_xticks(x)
+    ax.set_xticklabels(classes, rotation=45, ha='right')
+    ax.set_ylim(0.0, 1.1)
+    ax.set_ylabel('AP')
+    ax.set_title('AP per class at tau = %.1f (mAP %.3f; labels: TP/GT)' % (tau, focus.mAP))
+    ax.grid(True, axis='y', alpha=0.3)
+    return _save(fig, path)
+
+
+def plot_topdown(res: EvalResult, reference: np.ndarray, path: str) -> str:
+    tau = res.config.focus_tau
+    focus = res.at(tau)
+    preds = res.predictions
+    colors = _class_colors(res.classes)
+    fig = _figure(8.0, 8.0)
+    ax = fig.add_subplot(1, 1, 1)
+    ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
+    if ref.shape[0] > MAX_REFERENCE_POINTS:
+        ref = ref[::int(np.ceil(ref.shape[0] / MAX_REFERENCE_POINTS))]
+    if ref.shape[0]:
+        ax.scatter(ref[:, 0], ref[:, 1], s=0.2, c='0.75', linewidths=0, rasterized=True)
+    for p in preds:
+        if p.points.shape[0]:
+            ax.scatter(p.points[:, 0], p.points[:, 1], s=2.0, color=colors.get(p.label, 'k'),
+                       linewidths=0, rasterized=True)
+    for g in res.ground_truth:
+        fp = _footprint(g.box)
+        if fp.shape[0]:
+            ax.plot(fp[:, 0], fp[:, 1], '-', color='k', lw=1.0)
+            ax.text(g.box.centroid[0], g.box.centroid[1], g.label, fontsize=6, ha='center',
+                    va='center', color='k')
+    for j, p in enumerate(preds):
+        if p.box is None:
+            continue
+        fp = _footprint(p.box, p.label)
+        if fp.shape[0]:
+            ax.plot(fp[:, 0], fp[:, 1], '--', lw=1.0,
+                    color='tab:green' if focus.pred_is_tp[j] else 'tab:red')
+    handles = [ax.plot([], [], 'o', color=colors[c], ms=4)[0] for c in colors]
+    handles += [ax.plot([], [], '-', color='k')[0], ax.plot([], [], '--', color='tab:green')[0],
+                ax.plot([], [], '--', color='tab:red')[0]]
+    names = list(colors) + ['annotated box', 'map box (TP)', 'map box (FP)']
+    ax.legend(handles, names, fontsize=6, loc='upper left', bbox_to_anchor=(1.01, 1.0))
+    ax.set_aspect('equal', adjustable='box')
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('y (m)')
+    ax.set_title('Map over the reference cloud (top-down), tau = %.1f' % tau)
+    return _save(fig, path)
+
+
+def write_plots(res: EvalResult, out_dir: str, reference: Optional[np.ndarray] = None) -> Dict[str, str]:
+    """All four PNGs into ``out_dir``; returns name -> path.
+
+    ``reference`` is the (N, 3) reference cloud for the top-down picture; default:
+    ``res.reference``, else the union of the ground-truth clouds.
+    """
+    if reference is None:
+        reference = res.reference
+    if reference is None:
+        gts = [g.points for g in res.ground_truth]
+        reference = np.concatenate(gts) if gts else np.zeros((0, 3))
+    return {
+        'map_vs_tau': plot_map_vs_tau(res, os.path.join(out_dir, 'map_vs_tau.png')),
+        'prf_vs_tau': plot_prf_vs_tau(res, os.path.join(out_dir, 'prf_vs_tau.png')),
+        'ap_per_class': plot_ap_per_class(res, os.path.join(out_dir, 'ap_per_class.png')),
+        'topdown': plot_topdown(res, np.asarray(reference), os.path.join(out_dir, 'topdown.png')),
+    }
