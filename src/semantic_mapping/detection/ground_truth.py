@@ -1,0 +1,203 @@
+"""Ground-truth detector backend: instances from the simulator's instance image instead of a
+network, with configurable detector-like imperfections (ROS-free).
+
+The instance image (32SC1) holds ``(COCO class id + 1) * 1000 + instance index`` per pixel,
+0 = background (:mod:`semantic_mapping.sim.coco`). With every imperfection at 0 (the default)
+the backend returns exactly the simulator's masks and classes with score 1.0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Dict, List, Optional
+
+import numpy as np
+from scipy import ndimage
+
+from semantic_mapping.detection.backend import Backend
+from semantic_mapping.sim.coco import COCO_IDS, COCO_NAMES, INSTANCE_FACTOR
+from semantic_mapping.timing import StageStats
+from semantic_mapping.types import Instance
+
+#: look-alike classes a confused detector swaps (both directions)
+LOOK_ALIKES: Dict[str, List[str]] = {
+    'chair': ['couch', 'bench'], 'couch': ['chair', 'bed'], 'bench': ['chair', 'dining table'],
+    'dining table': ['bench'], 'bed': ['couch'], 'cup': ['bottle', 'vase', 'bowl'],
+    'bottle': ['cup', 'vase'], 'tv': ['laptop'], 'laptop': ['tv', 'keyboard'],
+    'keyboard': ['laptop', 'remote'], 'book': ['laptop'], 'potted plant': ['vase'],
+}
+
+
+@dataclasses.dataclass
+class GroundTruthConfig:
+    """Imperfections of the ground-truth backend (all 0 = exact ground truth).
+
+    Attributes:
+        seed: seed of the backend's random generator (one sequence per node run).
+        mask_dilation_px: grow (> 0) or shrink (< 0) every mask by this many pixels.
+        boundary_jitter: probability that a pixel on the mask boundary flips (0..1).
+        miss_prob: probability that an instance is not detected in a frame (0..1).
+        false_positive_rate: expected new false positives per frame.
+        false_positive_frames: frames a false positive lives (it drifts a little each frame).
+        confusion_prob: probability that an instance gets a look-alike class (0..1).
+        score_mean, score_std: scores ~ N(mean, std) clipped to [score_min, 1]; std 0 and mean
+            1 give 1.0.
+        score_min: lowest score produced.
+        min_pixels: instances with fewer visible pixels are dropped (partial views at the edge).
+    """
+
+    seed: int = 0
+    mask_dilation_px: int = 0
+    boundary_jitter: float = 0.0
+    miss_prob: float = 0.0
+    false_positive_rate: float = 0.0
+    false_positive_frames: int = 5
+    confusion_prob: float = 0.0
+    score_mean: float = 1.0
+    score_std: float = 0.0
+    score_min: float = 0.3
+    min_pixels: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ('boundary_jitter', 'miss_prob', 'confusion_prob', 'score_mean', 'score_min'):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError('ground_truth.%s must be in [0, 1], got %r' % (name, v))
+        if self.false_positive_rate < 0 or self.score_std < 0 or self.false_positive_frames < 1:
+            raise ValueError('ground_truth: false_positive_rate and score_std must be >= 0, '
+                             'false_positive_frames >= 1')
+
+
+def instances_from_mask(instance_mask: np.ndarray, min_pixels: int = 1) -> List[Instance]:
+    """Exact instances of a 32SC1 instance image, ordered by instance value.
+
+    Args:
+        instance_mask: (H, W) int32, (class_id + 1) * 1000 + index, 0 = background.
+    Returns:
+        Instances with label = COCO name, score 1.0, box (x, y, w, h), mask cropped to the box.
+    """
+    m = np.asarray(instance_mask)
+    if m.ndim != 2:
+        raise ValueError('instance mask must be (H, W), got shape %s' % (m.shape,))
+    values, inverse = np.unique(m, return_inverse=True)
+    inverse = inverse.reshape(m.shape).astype(np.int32) + 1
+    counts = np.bincount(inverse.ravel())
+    out = []
+    for k, sl in enumerate(ndimage.find_objects(inverse)):
+        v = int(values[k])
+        if sl is None or v <= 0 or counts[k + 1] < min_pixels:
+            continue
+        cid = v // INSTANCE_FACTOR - 1
+        if not 0 <= cid < len(COCO_NAMES):
+            continue
+        ys, xs = sl
+        out.append(Instance(class_id=cid, label=COCO_NAMES[cid], score=1.0,
+                            box=(int(xs.start), int(ys.start), int(xs.stop - xs.start),
+                                 int(ys.stop - ys.start)),
+                            mask=inverse[sl] == k + 1))
+    return out
+
+
+def _crop(full: np.ndarray, cid: int, score: float) -> Optional[Instance]:
+    ys, xs = np.nonzero(full)
+    if ys.size == 0:
+        return None
+    y0, y1, x0, x1 = int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1
+    return Instance(class_id=cid, label=COCO_NAMES[cid], score=float(score),
+                    box=(x0, y0, x1 - x0, y1 - y0), mask=full[y0:y1, x0:x1].copy())
+
+
+class GroundTruthBackend(Backend):
+    """Backend with ``needs_instance_mask = True`` (the node subscribes ``~instance_mask``)."""
+
+    needs_instance_mask = True
+
+    def __init__(self, cfg: Optional[GroundTruthConfig] = None, stats: Optional[StageStats] = None):
+        self.cfg = cfg or GroundTruthConfig()
+        self.stats = stats
+        self.names = list(COCO_NAMES)
+        self.notes = []
+        self.rng = np.random.default_rng([int(self.cfg.seed), 0x6D7])
+        self._fps: List[list] = []  # [class_id, x, y, w, h, frames_left]
+        self._seen: List[int] = []
+
+    def describe(self) -> str:
+        c = self.cfg
+        return ('ground_truth backend: instances from ~instance_mask; dilation %d px, jitter %.2f, '
+                'miss %.2f, false positives %.2f/frame, confusion %.2f, score %.2f+-%.2f'
+                % (c.mask_dilation_px, c.boundary_jitter, c.miss_prob, c.false_positive_rate,
+                   c.confusion_prob, c.score_mean, c.score_std))
+
+    def _score(self) -> float:
+        c = self.cfg
+        if c.score_std == 0.0:
+            return c.score_mean
+        return float(np.clip(self.rng.normal(c.score_mean, c.score_std), c.score_min, 1.0))
+
+    def _perturb(self, inst: Instance, h: int, w: int) -> Optional[Instance]:
+        c = self.cfg
+        if c.mask_dilation_px == 0 and c.boundary_jitter == 0.0:
+            return inst
+        full = inst.full_mask(h, w)
+        n = abs(int(c.mask_dilation_px))
+        if c.mask_dilation_px > 0:
+            full = ndimage.binary_dilation(full, iterations=n)
+        elif c.mask_dilation_px < 0:
+            full = ndimage.binary_erosion(full, iterations=n)
+        if c.boundary_jitter > 0.0:
+            edge = full ^ ndimage.binary_erosion(full)
+            edge |= ndimage.binary_dilation(full) & ~full
+            full = full ^ (edge & (self.rng.random(full.shape) < c.boundary_jitter))
+        return _crop(full, inst.class_id, inst.score)
+
+    def infer(self, rgb: np.ndarray, instance_mask: Optional[np.ndarray]) -> List[Instance]:
+        if instance_mask is None:
+            raise ValueError('the ground_truth backend needs the instance mask '
+                             '(/camera/ground_truth/instance_mask, 32SC1) of every colour image')
+        h, w = instance_mask.shape[:2]
+        if rgb is not None and rgb.shape[:2] != (h, w):
+            raise ValueError('instance mask is %dx%d but the colour image is %dx%d'
+                             % (w, h, rgb.shape[1], rgb.shape[0]))
+        c = self.cfg
+        out = []
+        for inst in instances_from_mask(instance_mask, c.min_pixels):
+            if inst.class_id not in self._seen:
+                self._seen.append(inst.class_id)
+            if c.miss_prob > 0.0 and self.rng.random() < c.miss_prob:
+                continue
+            if c.confusion_prob > 0.0 and self.rng.random() < c.confusion_prob:
+                alts = [COCO_IDS[n] for n in LOOK_ALIKES.get(inst.label, [])]
+                if alts:
+                    cid = alts[int(self.rng.integers(0, len(alts)))]
+                    inst = dataclasses.replace(inst, class_id=cid, label=COCO_NAMES[cid])
+            inst = self._perturb(inst, h, w)
+            if inst is None:
+                continue
+            inst.score = self._score()
+            out.append(inst)
+        out += self._false_positives(h, w)
+        return out
+
+    def _false_positives(self, h: int, w: int) -> List[Instance]:
+        c = self.cfg
+        if c.false_positive_rate <= 0.0:
+            return []
+        for _ in range(int(self.rng.poisson(c.false_positive_rate))):
+            bw, bh = int(self.rng.integers(w // 20, w // 5)), int(self.rng.integers(h // 20, h // 5))
+            cid = self._seen[int(self.rng.integers(0, len(self._seen)))] if self._seen else 0
+            self._fps.append([cid, int(self.rng.integers(0, w - bw)), int(self.rng.integers(0, h - bh)),
+                              bw, bh, int(c.false_positive_frames)])
+        out = []
+        yy, xx = None, None
+        for fp in self._fps:
+            cid, x, y, bw, bh, _ = fp
+            yy, xx = np.mgrid[0:bh, 0:bw]
+            mask = ((xx - bw / 2.0) / (bw / 2.0)) ** 2 + ((yy - bh / 2.0) / (bh / 2.0)) ** 2 <= 1.0
+            score = float(np.clip(self.rng.normal(0.45, 0.1), c.score_min, 0.9))
+            out.append(Instance(class_id=cid, label=COCO_NAMES[cid], score=score, box=(x, y, bw, bh),
+                                mask=mask))
+            fp[1] = int(np.clip(x + self.rng.integers(-3, 4), 0, w - bw))
+            fp[2] = int(np.clip(y + self.rng.integers(-3, 4), 0, h - bh))
+            fp[5] -= 1
+        self._fps = [fp for fp in self._fps if fp[5] > 0]
+        return out

@@ -1,0 +1,154 @@
+"""Write :class:`~semantic_mapping.camera.frames.CameraFrame` streams into a ROS 1 bag
+(Debian's ``rosbag`` API) with the RealSense driver's topic names, so that ``rosbag play``
+replays a simulated or recorded session like the robot's camera."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+import time
+from typing import Callable, Dict, Iterable, List, Optional
+
+import rosbag
+from geometry_msgs.msg import TransformStamped
+from tf2_msgs.msg import TFMessage
+
+from semantic_mapping.camera.frames import CameraFrame, FrameTransform
+from semantic_mapping.ros.conversions import (camera_info_from_intrinsics, make_header,
+                                              matrix_to_transform, numpy_to_image, sec_to_stamp)
+
+
+@dataclasses.dataclass
+class BagTopics:
+    """Topic names written (RealSense ROS 1 driver names by default)."""
+
+    color: str = '/camera/color/image_raw'
+    color_info: str = '/camera/color/camera_info'
+    depth: str = '/camera/aligned_depth_to_color/image_raw'
+    depth_info: str = '/camera/aligned_depth_to_color/camera_info'
+    instance_mask: str = '/camera/ground_truth/instance_mask'
+    tf: str = '/tf'
+    tf_static: str = '/tf_static'
+
+
+def tf_message(transforms: Iterable[FrameTransform], stamp: float) -> TFMessage:
+    msg = TFMessage()
+    for ft in transforms:
+        ts = TransformStamped()
+        ts.header = make_header(stamp, ft.parent)
+        ts.child_frame_id = ft.child
+        ts.transform = matrix_to_transform(ft.T)
+        msg.transforms.append(ts)
+    return msg
+
+
+class FrameBagWriter:
+    """Context manager writing one frame at a time; ``/tf_static`` is latched like
+    ``static_transform_publisher``'s, so a late subscriber of ``rosbag play`` still gets it."""
+
+    def __init__(self, path: str, static: List[FrameTransform], topics: Optional[BagTopics] = None,
+                 compression: str = 'lz4', callerid: str = '/semantic_mapping_bag'):
+        self.path = path
+        self.topics = topics or BagTopics()
+        parent = os.path.dirname(os.path.abspath(path))
+        os.makedirs(parent, exist_ok=True)
+        self._bag = rosbag.Bag(path, 'w', compression=compression)
+        self._static = list(static)
+        self._callerid = callerid
+        self._seq = 0
+        self.frames = 0
+        self.first_stamp: Optional[float] = None
+        self.last_stamp: Optional[float] = None
+
+    def __enter__(self) -> 'FrameBagWriter':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def write(self, frame: CameraFrame) -> None:
+        t = sec_to_stamp(frame.stamp)
+        tp = self.topics
+        if self.first_stamp is None and self._static:
+            self._bag.write(tp.tf_static, tf_message(self._static, frame.stamp), t,
+                            connection_header={'callerid': self._callerid, 'latching': '1',
+                                               'topic': tp.tf_static,
+                                               'type': TFMessage._type, 'md5sum': TFMessage._md5sum,
+                                               'message_definition': TFMessage._full_text})
+        if frame.transforms:
+            self._bag.write(tp.tf, tf_message(frame.transforms, frame.stamp), t)
+        header = make_header(frame.stamp, frame.frame_id, self._seq)
+        info = camera_info_from_intrinsics(frame.intrinsics, header)
+        self._bag.write(tp.color, numpy_to_image(frame.rgb, 'rgb8', header), t)
+        self._bag.write(tp.color_info, info, t)
+        self._bag.write(tp.depth, numpy_to_image(frame.depth, '16UC1', header), t)
+        self._bag.write(tp.depth_info, info, t)
+        if frame.instance_mask is not None:
+            self._bag.write(tp.instance_mask, numpy_to_image(frame.instance_mask, '32SC1', header), t)
+        self._seq += 1
+        self.frames += 1
+        if self.first_stamp is None:
+            self.first_stamp = frame.stamp
+        self.last_stamp = frame.stamp
+
+    def close(self) -> None:
+        if self._bag is not None:
+            self._bag.close()
+            self._bag = None
+
+    def summary(self) -> str:
+        size = os.path.getsize(self.path) if os.path.exists(self.path) else 0
+        dur = (self.last_stamp - self.first_stamp) if self.frames else 0.0
+        return '%s: %d frames, %.1f s, %.1f MiB' % (self.path, self.frames, dur, size / 2.0 ** 20)
+
+
+
+class Progress:
+    """A one-line text progress bar on stderr (a line every 10 % when not a terminal)."""
+
+    def __init__(self, total: int, label: str, stream=None):
+        self.total, self.label = max(int(total), 1), label
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+        self._tty = hasattr(self.stream, 'isatty') and self.stream.isatty()
+        self._last = -1
+
+    def update(self, done: int) -> None:
+        frac = done / self.total
+        el = time.perf_counter() - self.t0
+        eta = el / frac - el if frac > 0 else 0.0
+        bar = '#' * int(30 * frac)
+        line = '%s [%-30s] %d/%d  %.1f fps  eta %.0f s' % (self.label, bar, done, self.total,
+                                                          done / max(el, 1e-9), eta)
+        step = int(frac * 10)
+        if self._tty:
+            self.stream.write('\r' + line)
+            if done >= self.total:
+                self.stream.write('\n')
+        elif step != self._last or done >= self.total:
+            self.stream.write(line + '\n')
+        self._last = step
+        self.stream.flush()
+
+
+def record_frames(source, out: str, n_frames: int, topics: Optional[BagTopics] = None,
+                  compression: str = 'lz4', on_frame: Optional[Callable[[CameraFrame], None]] = None,
+                  label: str = 'bag') -> FrameBagWriter:
+    """Write frames 0..n_frames-1 of ``source`` (a FrameSource) into the bag ``out``."""
+    progress = Progress(n_frames, label)
+    with FrameBagWriter(out, source.static_transforms(), topics, compression) as w:
+        for i in range(n_frames):
+            f = source.frame(i)
+            w.write(f)
+            if on_frame is not None:
+                on_frame(f)
+            progress.update(i + 1)
+    return w
+
+
+def config_digest(values: Dict[str, object]) -> str:
+    """sha256 of a JSON-able settings dict, for caching recordings."""
+    return hashlib.sha256(json.dumps(values, sort_keys=True).encode('utf-8')).hexdigest()
