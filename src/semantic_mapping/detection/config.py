@@ -19,6 +19,8 @@ class TrackerConfig:
         second_match_thresh: second association (low detections): maximum IoU distance.
         unconfirmed_match_thresh: unconfirmed tracks vs remaining high detections.
         fuse_score: first association cost uses IoU x score (the reference code's option).
+        class_aware: a track only matches detections of its own class (the paper tracks one
+            class; with many classes this keeps a chair's ID from passing to a table).
         track_buffer: frames a lost track is kept at ``frame_rate`` (scaled by frame_rate / 30).
         frame_rate: camera frame rate, Hz, used to scale ``track_buffer``.
     """
@@ -30,6 +32,7 @@ class TrackerConfig:
     second_match_thresh: float = 0.5
     unconfirmed_match_thresh: float = 0.7
     fuse_score: bool = True
+    class_aware: bool = True
     track_buffer: int = 30
     frame_rate: float = 30.0
 
