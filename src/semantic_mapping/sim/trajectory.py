@@ -65,15 +65,19 @@ class Trajectory:
     def __init__(self, p: TrajectoryParams):
         self.p = p
         a, b = p.axes
-        # Ramanujan's ellipse perimeter; one loop at the mean speed
-        h = ((a - b) / (a + b)) ** 2
-        perimeter = math.pi * (a + b) * (1.0 + 3.0 * h / (10.0 + math.sqrt(4.0 - 3.0 * h)))
-        self.loop_seconds = perimeter / max(p.speed, 1e-6)
+        # arc length along the ellipse, so that the base drives at constant speed
+        th = np.linspace(0.0, 2.0 * math.pi, 4097)
+        seg = np.hypot(np.diff(a * np.cos(th)), np.diff(b * np.sin(th)))
+        self._theta = th
+        self._arc = np.concatenate([[0.0], np.cumsum(seg)])
+        self.perimeter = float(self._arc[-1])
+        self.loop_seconds = self.perimeter / max(p.speed, 1e-6)
 
     def T_map_base(self, t: float) -> np.ndarray:
         """True pose of base_link in map."""
         a, b = self.p.axes
-        th = 2.0 * math.pi * t / self.loop_seconds
+        dist = (t * self.p.speed) % self.perimeter
+        th = float(np.interp(dist, self._arc, self._theta))
         x, y = a * math.cos(th), b * math.sin(th)
         heading = math.atan2(b * math.cos(th), -a * math.sin(th))  # counter-clockwise tangent
         return make_transform(rot_z(heading), (x, y, 0.0))

@@ -1,0 +1,75 @@
+"""Frame sources: 7-Scenes and TUM folders (shared data), the simulator source, RealSense absent."""
+
+import os
+
+import numpy as np
+import pytest
+
+from conftest import require_shared
+from semantic_mapping.camera.config import CameraConfig
+from semantic_mapping.camera.frames import FolderSource, RealSenseSource, SimSource, SourceError
+from semantic_mapping.sim.simulator import SimConfig
+
+
+def test_7scenes_folder():
+    folder = os.path.dirname(require_shared('data', 'redkitchen', 'frame-000000.pose.txt'))
+    src = FolderSource(CameraConfig(source='folder', folder=folder))
+    assert src.format == '7scenes' and len(src) == 300
+    f = src.frame(3)
+    assert f.rgb.shape == (480, 640, 3) and f.rgb.dtype == np.uint8
+    assert f.depth.shape == (480, 640) and f.depth.dtype == np.uint16
+    assert (f.intrinsics.fx, f.intrinsics.cx, f.intrinsics.cy) == (585.0, 320.0, 240.0)
+    assert abs(f.stamp - src.frame(2).stamp - 1.0 / 30.0) < 1e-6
+    (tf,) = f.transforms
+    assert (tf.parent, tf.child) == ('map', 'camera_color_optical_frame')
+    np.testing.assert_allclose(tf.T, np.loadtxt(os.path.join(folder, 'frame-000003.pose.txt')))
+
+
+def test_tum_folder(tmp_path):
+    d = os.path.dirname(require_shared('data', 'tum_frame', 'TUM_color.png'))
+    (tmp_path / 'rgb.txt').write_text('# rgb\n1305031102.175304 %s/TUM_color.png\n' % d)
+    (tmp_path / 'depth.txt').write_text('1305031102.160407 %s/TUM_depth.png\n' % d)
+    (tmp_path / 'groundtruth.txt').write_text('1305031102.1700 1.0 2.0 3.0 0 0 0 1\n')
+    src = FolderSource(CameraConfig(source='folder', folder=str(tmp_path)))
+    assert src.format == 'tum' and len(src) == 1
+    f = src.frame(0)
+    import cv2
+    raw = cv2.imread(os.path.join(d, 'TUM_depth.png'), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(f.depth, np.round(raw * 0.2).astype(np.uint16))  # /5000 m -> mm
+    assert f.intrinsics.fx == 525.0 and f.stamp == 1305031102.175304
+    np.testing.assert_allclose(f.transforms[0].T[:3, 3], [1.0, 2.0, 3.0])
+
+
+def test_folder_errors(tmp_path):
+    with pytest.raises(SourceError, match='does not exist'):
+        FolderSource(CameraConfig(source='folder', folder=str(tmp_path / 'nope')))
+    with pytest.raises(SourceError, match='neither'):
+        FolderSource(CameraConfig(source='folder', folder=str(tmp_path)))
+    with pytest.raises(ValueError, match='folder'):
+        CameraConfig(source='folder')
+
+
+def test_sim_source_tf_chain():
+    cfg = CameraConfig(sim=SimConfig(width=80, height=60, fx=77.0, fy=77.0, cx=39.5, cy=29.5))
+    src = SimSource(cfg, seconds=2.0)
+    assert len(src) == 60
+    f = src.frame(10)
+    chain = np.eye(4)
+    names = [('map', 'odom'), ('odom', 'base_link'), ('base_link', 'camera_link')]
+    assert [(t.parent, t.child) for t in f.transforms] == names
+    for t in f.transforms:
+        chain = chain @ t.T
+    (st,) = src.static_transforms()
+    assert (st.parent, st.child) == ('camera_link', 'camera_color_optical_frame')
+    np.testing.assert_allclose(chain @ st.T, f.truth.T_map_camera, atol=1e-12)
+    assert f.instance_mask.dtype == np.int32 and f.frame_id == 'camera_color_optical_frame'
+
+
+def test_realsense_missing_gives_clear_error():
+    try:
+        import pyrealsense2  # noqa: F401
+        pytest.skip('pyrealsense2 is installed')
+    except ImportError:
+        pass
+    with pytest.raises(SourceError, match='pyrealsense2'):
+        RealSenseSource(CameraConfig(source='realsense'))
