@@ -163,3 +163,16 @@ def test_tool_writes_report_and_plots(tmp_path):
     bad[bad.index('--reference') + 1] = str(tmp_path / 'missing.ply')
     done = subprocess.run(bad, capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and 'missing.ply' in done.stderr
+
+
+def test_annotations_without_reference_points_are_skipped():
+    boxes = BOXES + [LabelBox.from_euler('tv', (9.0, 9.0, 1.0), (0.5, 0.5, 0.5), (0, 0, 0))]
+    gts = extract_ground_truth(reference(), boxes)
+    assert gts[3].points.shape[0] == 0
+    res = evaluate(gts, predictions(), EvalConfig(cell=CELL))
+    assert len(res.ground_truth) == 3 and [g.label for g in res.skipped_gt] == ['tv']
+    assert res.at(0.4).mAP == pytest.approx(1.0 / 3.0)       # tv is no class: nothing saw it
+    assert '1 more skipped' in format_table(res)
+    # with min_gt_points=0 the unobserved tv counts as a missed object (AP 0)
+    res = evaluate(gts, predictions(), EvalConfig(cell=CELL, min_gt_points=0))
+    assert res.at(0.4).classes['tv'].fn == 1 and res.at(0.4).mAP == pytest.approx(0.25)

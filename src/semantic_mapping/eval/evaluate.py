@@ -40,6 +40,8 @@ class EvalConfig:
             that exists only in the map counts with AP 0, Algorithm 5).
         box_margin: metres added to each half size of the annotated boxes when cutting the
             ground truth out of the reference cloud.
+        min_gt_points: annotations enclosing fewer reference points are left out (listed as
+            skipped): an object the reference cloud never saw cannot be matched by any map.
     """
 
     cell: float = 0.05
@@ -49,6 +51,7 @@ class EvalConfig:
     confirmed_only: bool = False
     gt_classes_only: bool = False
     box_margin: float = 0.0
+    min_gt_points: int = 1
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.cell) and self.cell > 0.0):
@@ -106,6 +109,7 @@ class EvalResult:
     classes: List[str]
     inputs: Dict[str, str] = dataclasses.field(default_factory=dict)
     reference: Optional[np.ndarray] = None            # (K, 3) scene cloud, for the picture
+    skipped_gt: List[GroundTruth] = dataclasses.field(default_factory=list)
 
     def at(self, tau: float) -> metrics.ThresholdResult:
         """The result at threshold ``tau`` (one of the configured thresholds)."""
@@ -193,7 +197,8 @@ def evaluate(ground_truth: Sequence[GroundTruth], predictions: Sequence[Predicti
     """
     cfg = config or EvalConfig()
     preds = [p for p in predictions if p.confirmed or not cfg.confirmed_only]
-    gts = list(ground_truth)
+    gts = [g for g in ground_truth if g.points.shape[0] >= cfg.min_gt_points]
+    skipped = [g for g in ground_truth if g.points.shape[0] < cfg.min_gt_points]
     D = occupancy.dice_matrix([g.points for g in gts], [p.points for p in preds], cfg.cell)
     gt_labels = [g.label for g in gts]
     pred_labels = [p.label for p in preds]
@@ -201,7 +206,7 @@ def evaluate(ground_truth: Sequence[GroundTruth], predictions: Sequence[Predicti
         sorted(set(gt_labels) | set(pred_labels))
     per = metrics.evaluate_thresholds(D, gt_labels, pred_labels, [p.score for p in preds],
                                       cfg.thresholds, cfg.one_to_one, classes)
-    return EvalResult(cfg, gts, preds, D, per, classes, dict(inputs or {}))
+    return EvalResult(cfg, gts, preds, D, per, classes, dict(inputs or {}), skipped_gt=skipped)
 
 
 def evaluate_files(map_dir: str, annotations: str, reference: str,
@@ -272,6 +277,9 @@ def report_dict(res: EvalResult) -> Dict[str, Any]:
         'cell': res.config.cell,
         'focus_tau': res.config.focus_tau,
         'n_ground_truth': len(res.ground_truth),
+        'skipped_ground_truth': [{'label': g.label, 'n_points': int(g.points.shape[0]),
+                                  'centroid': [_r(v) for v in g.box.centroid]}
+                                 for g in res.skipped_gt],
         'n_predictions': len(res.predictions),
         'inputs': res.inputs,
         'ground_truth': gt_rows,
@@ -288,10 +296,12 @@ def format_table(res: EvalResult) -> str:
         lines.append('%5.2f %7.3f %9.3f %7.3f %7.3f %7.3f %7d %6d %6d' % (
             r.tau, r.mAP, r.precision, r.recall, r.f1, r.mLP, r.n_matches, r.n_duplicates,
             r.n_merged))
-    lines.append('%d ground-truth objects, %d map objects, %d classes, matching: %s, cell %.3f m'
-                 % (len(res.ground_truth), len(res.predictions), len(res.classes),
-                    'one-to-one' if res.config.one_to_one else 'best (Algorithm 4)',
-                    res.config.cell))
+    skipped = (' (%d more skipped: < %d reference points)'
+               % (len(res.skipped_gt), res.config.min_gt_points)) if res.skipped_gt else ''
+    matching = 'one-to-one' if res.config.one_to_one else 'best (Algorithm 4)'
+    lines.append('%d ground-truth objects%s, %d map objects, %d classes, matching: %s, '
+                 'cell %.3f m' % (len(res.ground_truth), skipped, len(res.predictions),
+                                  len(res.classes), matching, res.config.cell))
     return '\n'.join(lines)
 
 
@@ -303,6 +313,10 @@ def format_markdown(res: EvalResult, plots: Sequence[str] = ()) -> str:
     for k in ('map', 'annotations', 'reference'):
         if k in res.inputs:
             out.append('- %s: `%s`' % (k, res.inputs[k]))
+    if res.skipped_gt:
+        out.append('- %d annotations skipped (fewer than %d reference points inside): %s'
+                   % (len(res.skipped_gt), res.config.min_gt_points,
+                      ', '.join(g.label for g in res.skipped_gt)))
     out += ['- %d ground-truth objects, %d map objects; matching: %s; Dice cell %.3f m'
             % (len(res.ground_truth), len(res.predictions),
                'one-to-one (Hungarian)' if res.config.one_to_one else 'best prediction per '

@@ -4,7 +4,8 @@
 - ``prf_vs_tau.png``: macro precision, recall and F1 against the threshold (Figure 7.2).
 - ``ap_per_class.png``: AP of each class at the focus threshold.
 - ``topdown.png``: the reference cloud from above with the map's object clouds, the annotated
-  boxes (black) and the map's boxes (green: true positive at the focus threshold, red: not).
+  boxes (black; dotted grey: skipped, no reference points) and the map's boxes (green: true
+  positive at the focus threshold, red: not).
 """
 
 from __future__ import annotations
@@ -145,6 +146,10 @@ def plot_topdown(res: EvalResult, reference: np.ndarray, path: str) -> str:
             ax.plot(fp[:, 0], fp[:, 1], '-', color='k', lw=1.0)
             ax.text(g.box.centroid[0], g.box.centroid[1], g.label, fontsize=6, ha='center',
                     va='center', color='k')
+    for g in res.skipped_gt:
+        fp = _footprint(g.box)
+        if fp.shape[0]:
+            ax.plot(fp[:, 0], fp[:, 1], ':', color='0.5', lw=1.0)
     for j, p in enumerate(preds):
         if p.box is None:
             continue
@@ -153,9 +158,11 @@ def plot_topdown(res: EvalResult, reference: np.ndarray, path: str) -> str:
             ax.plot(fp[:, 0], fp[:, 1], '--', lw=1.0,
                     color='tab:green' if focus.pred_is_tp[j] else 'tab:red')
     handles = [ax.plot([], [], 'o', color=colors[c], ms=4)[0] for c in colors]
-    handles += [ax.plot([], [], '-', color='k')[0], ax.plot([], [], '--', color='tab:green')[0],
+    handles += [ax.plot([], [], '-', color='k')[0], ax.plot([], [], ':', color='0.5')[0],
+                ax.plot([], [], '--', color='tab:green')[0],
                 ax.plot([], [], '--', color='tab:red')[0]]
-    names = list(colors) + ['annotated box', 'map box (TP)', 'map box (FP)']
+    names = list(colors) + ['annotated box', 'annotated, unobserved', 'map box (TP)',
+                            'map box (FP)']
     ax.legend(handles, names, fontsize=6, loc='upper left', bbox_to_anchor=(1.01, 1.0))
     ax.set_aspect('equal', adjustable='box')
     ax.set_xlabel('x (m)')
