@@ -176,3 +176,14 @@ def test_annotations_without_reference_points_are_skipped():
     # with min_gt_points=0 the unobserved tv counts as a missed object (AP 0)
     res = evaluate(gts, predictions(), EvalConfig(cell=CELL, min_gt_points=0))
     assert res.at(0.4).classes['tv'].fn == 1 and res.at(0.4).mAP == pytest.approx(0.25)
+
+
+def test_hull_of_a_rotated_box_footprint():
+    from semantic_mapping.eval.plots import hull_2d
+    b = LabelBox.from_euler('x', (1.0, 2.0, 0.5), (2.0, 1.0, 1.0), (0, 0, 30))
+    h = hull_2d(b.vertices()[:, :2])
+    assert h.shape == (4, 2)
+    # shoelace area of the counter-clockwise hull = length x width
+    x, y = h[:, 0], h[:, 1]
+    assert 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) == pytest.approx(2.0)
+    assert hull_2d(np.zeros((3, 2))).shape == (1, 2)

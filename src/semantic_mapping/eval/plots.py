@@ -38,6 +38,10 @@ def _save(fig: Figure, path: str) -> str:
     return path
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
 def hull_2d(points: np.ndarray) -> np.ndarray:
     """Convex hull (counter-clockwise, (K, 2)) of 2-D points (monotone chain; tolerates
     degenerate input: returns the distinct points it has)."""
@@ -48,7 +52,7 @@ def hull_2d(points: np.ndarray) -> np.ndarray:
     def half(seq: Sequence[np.ndarray]) -> List[np.ndarray]:
         out: List[np.ndarray] = []
         for p in seq:
-            while len(out) >= 2 and np.cross(out[-1] - out[-2], p - out[-2]) <= 0:
+            while len(out) >= 2 and _cross(out[-1] - out[-2], p - out[-2]) <= 0:
                 out.pop()
             out.append(p)
         return out
