@@ -18,4 +18,7 @@
 
   <!-- One launch file per node (launch/<node>.launch), each included here when its arg is true.
        Each takes the args above that it needs (pass_all_args) and remaps its private topics. -->
+  <arg name="camera" default="false" doc="start the camera node (simulator / folder / RealSense); off: the vendor driver or rosbag play publishes"/>
+  <arg name="camera_source" default="" doc="sim | folder | realsense; empty = camera.yaml's"/>
+  <include if="$(arg camera)" file="$(find semantic_mapping)/launch/camera.launch" pass_all_args="true"/>
 </launch>

@@ -73,3 +73,13 @@ def test_realsense_missing_gives_clear_error():
         pass
     with pytest.raises(SourceError, match='pyrealsense2'):
         RealSenseSource(CameraConfig(source='realsense'))
+
+
+def test_yaml_defaults_match_dataclasses():
+    import dataclasses
+    from semantic_mapping.config import config_from_dict, load_yaml
+    root = os.path.join(os.path.dirname(__file__), '..', '..', 'config')
+    cam = config_from_dict(CameraConfig, load_yaml(os.path.join(root, 'camera.yaml')))
+    assert dataclasses.asdict(cam) == dataclasses.asdict(CameraConfig())
+    sim = config_from_dict(SimConfig, load_yaml(os.path.join(root, 'sim.yaml')))
+    assert dataclasses.asdict(sim) == dataclasses.asdict(SimConfig())
