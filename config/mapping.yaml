@@ -1,0 +1,23 @@
+# mapping node (semantic_mapping.mapping.MappingConfig): masks + depth -> world-frame object clouds.
+# Defaults here are identical to the dataclass's. Lengths in metres, times in seconds.
+world_frame: map          # fixed frame of the published objects (tf2 target)
+tf_timeout: 0.1           # wait this long for T_world_camera at the image stamp, then drop the frame
+tf_cache_time: 10.0       # seconds of tf history kept; older frames are dropped as "too old"
+depth_scale: 0.001        # metres per 16UC1 unit (millimetres); 32FC1 is metres already
+min_depth: 0.1            # valid depth range; 0, NaN, inf and depth outside it make no point
+max_depth: 6.0
+erosion_kernel: 5         # square kernel side (pixels) eroding each mask against depth bleeding; 0/1 = off
+erosion_iterations: 1     # 0 = off
+pixel_stride: 1           # back-project every n-th pixel per direction (2 quarters the work)
+min_score: 0.0            # skip detections scored below this
+box: minimal              # minimal (Open3D minimal oriented box) | pca | none
+cloud:                    # per-object cleaning (semantic_mapping.cloud.CloudFilterConfig)
+  voxel_size: 0.03        # voxel downsampling edge (thesis 0.03); 0 = off
+  sor_nb_neighbors: 20    # statistical outlier removal neighbours; 0 = off
+  sor_std_ratio: 2.0      # ... outlier beyond mean + ratio * std of the mean neighbour distance
+  ror_nb_points: 4        # radius outlier removal: keep points with >= this many others ...; 0 = off
+  ror_radius: 0.08        # ... within this radius
+  min_points: 5           # objects with fewer cleaned points are dropped (counted)
+stamp_jump_reset: 1.0     # clear the tf buffer when a frame is this much older than the last (bag loop)
+stats_period: 1.0         # /diagnostics period; 0 = off
+stats_log_every: 30.0     # timing log line period; 0 = never

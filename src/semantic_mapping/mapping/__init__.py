@@ -1,0 +1,20 @@
+"""Mapping core (ROS-free): segmentation masks + registered depth -> clean object clouds in the
+world frame (thesis 4.1, 4.2, 5.3).
+
+Per detection: crop the depth to the detection's box, decode it to metres
+(:mod:`.depth`), erode the mask against depth bleeding (:mod:`.masks`), back-project the
+masked valid pixels with the intrinsics and transform them with ``T_world_camera``
+(:mod:`.projection`), then voxel-downsample and remove statistical and radius outliers
+(:mod:`semantic_mapping.cloud`). :func:`map_frame` does this for every detection of a frame
+(:mod:`.pipeline`); :class:`MappingConfig` holds all parameters (``config/mapping.yaml``).
+"""
+
+from semantic_mapping.mapping.config import MappingConfig
+from semantic_mapping.mapping.depth import decode_depth
+from semantic_mapping.mapping.masks import erode_mask
+from semantic_mapping.mapping.pipeline import (FrameError, FrameResult, InstanceResult, map_frame,
+                                               map_instance)
+from semantic_mapping.mapping.projection import backproject, backproject_pixels
+
+__all__ = ['MappingConfig', 'decode_depth', 'erode_mask', 'backproject', 'backproject_pixels',
+           'map_instance', 'map_frame', 'FrameError', 'FrameResult', 'InstanceResult']

@@ -1,0 +1,165 @@
+"""Per-object and per-frame mapping: detection + depth + ``T_world_camera`` -> ObjectRecords."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from semantic_mapping.cloud import STAGES, clean_cloud, oriented_box, pca_box
+from semantic_mapping.geometry import CameraIntrinsics
+from semantic_mapping.mapping.config import MappingConfig
+from semantic_mapping.mapping.depth import decode_depth
+from semantic_mapping.mapping.masks import erode_mask
+from semantic_mapping.mapping.projection import backproject
+from semantic_mapping.timing import StageStats
+from semantic_mapping.types import DetectionFrame, Instance, ObjectRecord, OrientedBox
+
+
+class FrameError(ValueError):
+    """A frame cannot be mapped at all (bad transform, sizes that do not fit); the text says
+    what was wrong and what to do."""
+
+
+@dataclasses.dataclass
+class InstanceResult:
+    """What became of one detection.
+
+    Attributes:
+        obj: the object, or None when it was dropped.
+        counts: points after each stage: ``mask`` (mask pixels), ``eroded`` (after erosion),
+            ``projected`` (with valid depth), then :data:`semantic_mapping.cloud.STAGES`
+            after ``input`` (``finite``, ``voxel``, ``sor``, ``ror``).
+        reason: why it was dropped (``low_score``, ``too_few_points``), '' if kept.
+    """
+
+    obj: Optional[ObjectRecord]
+    counts: Dict[str, int]
+    reason: str = ''
+
+
+@dataclasses.dataclass
+class FrameResult:
+    """All detections of one frame: ``objects`` (kept, in detection order) and ``instances``
+    (one :class:`InstanceResult` per detection, same order as the frame's instances)."""
+
+    objects: List[ObjectRecord]
+    instances: List[InstanceResult]
+
+    def dropped(self) -> Dict[str, int]:
+        """Number of dropped detections per reason."""
+        out: Dict[str, int] = {}
+        for r in self.instances:
+            if r.obj is None:
+                out[r.reason] = out.get(r.reason, 0) + 1
+        return out
+
+
+def check_transform(T_world_camera: np.ndarray) -> np.ndarray:
+    """The transform as a (4, 4) float64 array; FrameError when it is not a finite rigid one."""
+    T = np.asarray(T_world_camera, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise FrameError('T_world_camera must be a finite 4x4 matrix, got shape %s' % (T.shape,))
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-2) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise FrameError('T_world_camera is not a rigid transform (rotation not orthonormal or '
+                         'last row not [0 0 0 1])')
+    return T
+
+
+def check_frame(frame: DetectionFrame) -> None:
+    """FrameError when the intrinsics are unusable or the depth or a mask does not fit."""
+    intr = frame.intrinsics
+    try:
+        intr.validate()
+    except ValueError as exc:
+        raise FrameError(str(exc))
+    depth = np.asarray(frame.depth)
+    if depth.ndim != 2 or depth.shape != (intr.height, intr.width):
+        raise FrameError('depth image is %s but camera_info says %dx%d (width x height); depth '
+                         'must be registered to the colour image (e.g. aligned_depth_to_color)'
+                         % ('x'.join(str(s) for s in depth.shape[::-1]), intr.width, intr.height))
+    h, w = depth.shape
+    for inst in frame.instances:
+        x, y, bw, bh = (int(v) for v in inst.box)
+        if x < 0 or y < 0 or x + bw > w or y + bh > h:
+            raise FrameError('detection %r box (x=%d, y=%d, w=%d, h=%d) lies outside the %dx%d '
+                             'depth image; the colour and depth images must have the same size'
+                             % (inst.label, x, y, bw, bh, w, h))
+        if np.asarray(inst.mask).shape != (bh, bw):
+            raise FrameError('detection %r mask is %s, its box is %dx%d (width x height)'
+                             % (inst.label, np.asarray(inst.mask).shape[::-1], bw, bh))
+
+
+def _box(points: np.ndarray, mode: str) -> OrientedBox:
+    if mode == 'minimal':
+        return oriented_box(points)
+    if mode == 'pca':
+        return pca_box(points)
+    return OrientedBox.empty()
+
+
+def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
+                 T_world_camera: np.ndarray, cfg: MappingConfig, stamp: float = 0.0,
+                 stats: Optional[StageStats] = None) -> InstanceResult:
+    """One detection -> one cleaned world-frame object (or the reason it was dropped).
+
+    The box and mask are assumed to fit the depth image (see :func:`check_frame`).
+
+    Args:
+        inst: the detection (its mask is cropped to its box).
+        depth: (H, W) uint16 raw or float32 metres, registered to the colour image.
+        intr: colour intrinsics.
+        T_world_camera: (4, 4) camera (optical frame) -> world.
+        cfg: mapping parameters.
+        stamp: image time, seconds (the object's stamp, first_seen and last_seen).
+        stats: optional; stages ``project`` and ``filter`` are timed into it.
+    """
+    stats = stats if stats is not None else StageStats()
+    counts: Dict[str, int] = {}
+    mask = np.asarray(inst.mask, dtype=bool)
+    counts['mask'] = int(np.count_nonzero(mask))
+    if inst.score < cfg.min_score:
+        return InstanceResult(None, counts, 'low_score')
+    with stats.time('project'):
+        x, y, w, h = (int(v) for v in inst.box)
+        mask = erode_mask(mask, cfg.erosion_kernel, cfg.erosion_iterations)
+        counts['eroded'] = int(np.count_nonzero(mask))
+        z = decode_depth(depth[y:y + h, x:x + w], cfg.depth_scale, cfg.min_depth, cfg.max_depth)
+        pts = backproject(z, mask, intr, (x, y), cfg.pixel_stride, T_world_camera)
+        counts['projected'] = int(pts.shape[0])
+    with stats.time('filter'):
+        pts, stage_counts = clean_cloud(pts, cfg.cloud)
+    counts.update((k, stage_counts[k]) for k in STAGES[1:])
+    if pts.shape[0] < cfg.cloud.min_points:
+        return InstanceResult(None, counts, 'too_few_points')
+    with stats.time('box'):
+        box = _box(pts, cfg.box)
+    obj = ObjectRecord(label=inst.label, class_id=int(inst.class_id), score=float(inst.score),
+                       points=pts, centroid=pts.mean(axis=0, dtype=np.float64), box=box,
+                       frame_id=cfg.world_frame, stamp=stamp, track_id=int(inst.track_id), id=0,
+                       first_seen=stamp, last_seen=stamp, n_detections=1)
+    return InstanceResult(obj, counts)
+
+
+def map_frame(frame: DetectionFrame, T_world_camera: np.ndarray, cfg: MappingConfig,
+              stats: Optional[StageStats] = None) -> FrameResult:
+    """Every detection of a frame -> world-frame objects (thesis 5.3: one result per frame).
+
+    Args:
+        frame: detections, depth and intrinsics of one colour image.
+        T_world_camera: (4, 4) float, the camera's optical frame in ``cfg.world_frame`` at
+            ``frame.stamp``.
+        cfg: mapping parameters.
+        stats: optional StageStats for the ``project``, ``filter`` and ``box`` stages.
+
+    Raises:
+        FrameError: unusable intrinsics, depth/camera_info or box/depth size mismatch, or a
+            transform that is not a finite rigid 4x4 matrix. Nothing is mapped then.
+    """
+    check_frame(frame)
+    T = check_transform(T_world_camera)
+    results = [map_instance(inst, frame.depth, frame.intrinsics, T, cfg, frame.stamp, stats)
+               for inst in frame.instances]
+    return FrameResult(objects=[r.obj for r in results if r.obj is not None], instances=results)

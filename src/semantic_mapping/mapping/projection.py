@@ -1,0 +1,65 @@
+"""Back-projection of masked depth pixels (thesis 4.1.2): X = (u - cx) Z / fx, Y = (v - cy) Z / fy."""
+
+from __future__ import annotations
+
+from typing import Optional, Tuple
+
+import numpy as np
+
+from semantic_mapping.geometry import CameraIntrinsics
+
+
+def backproject_pixels(u: np.ndarray, v: np.ndarray, z: np.ndarray,
+                       intr: CameraIntrinsics) -> np.ndarray:
+    """Camera-frame points of pixels ``(u, v)`` (columns, rows) at depths ``z``.
+
+    Args:
+        u, v: (N,) pixel coordinates (pixel centres at integers, as in CameraInfo.K).
+        z: (N,) depth, metres, finite.
+        intr: intrinsics, fx and fy > 0.
+
+    Returns:
+        (N, 3) float32 metres in the optical frame (x right, y down, z forward).
+    """
+    z = np.asarray(z, dtype=np.float32)
+    out = np.empty((z.shape[0], 3), dtype=np.float32)
+    out[:, 0] = (np.asarray(u, dtype=np.float32) - np.float32(intr.cx)) * z / np.float32(intr.fx)
+    out[:, 1] = (np.asarray(v, dtype=np.float32) - np.float32(intr.cy)) * z / np.float32(intr.fy)
+    out[:, 2] = z
+    return out
+
+
+def backproject(depth_m: np.ndarray, mask: Optional[np.ndarray], intr: CameraIntrinsics,
+                offset: Tuple[int, int] = (0, 0), stride: int = 1,
+                T_world_camera: Optional[np.ndarray] = None) -> np.ndarray:
+    """Points of the masked pixels that have a valid (finite) depth.
+
+    Args:
+        depth_m: (h, w) float32 metres, NaN where invalid (see
+            :func:`~semantic_mapping.mapping.depth.decode_depth`); a crop of the image whose
+            top-left pixel is ``offset``.
+        mask: (h, w) bool, or None for every pixel.
+        intr: intrinsics of the full image.
+        offset: (x, y) image coordinates of ``depth_m[0, 0]``, pixels.
+        stride: use every ``stride``-th row and column of the crop (1 = all).
+        T_world_camera: optional 4x4 transform applied to the camera-frame points.
+
+    Returns:
+        (N, 3) float32 metres, camera frame (or world frame when ``T_world_camera`` is given),
+        in row-major pixel order.
+    """
+    z = np.asarray(depth_m)
+    valid = np.isfinite(z)
+    if mask is not None:
+        valid &= np.asarray(mask, dtype=bool)
+    if stride > 1:
+        valid = valid[::stride, ::stride]
+        z = z[::stride, ::stride]
+    rows, cols = np.nonzero(valid)
+    pts = backproject_pixels(cols * stride + offset[0], rows * stride + offset[1],
+                             z[rows, cols], intr)
+    if T_world_camera is not None and pts.shape[0]:
+        T = np.asarray(T_world_camera, dtype=np.float64)
+        pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
+            np.float32, copy=False)
+    return pts
