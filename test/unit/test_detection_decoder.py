@@ -164,3 +164,13 @@ def test_config_validation():
     with pytest.raises(ValueError):
         DetectionConfig(backend='tensorrt')
     assert DetectionConfig().iou_threshold == 0.7
+
+
+def test_yaml_defaults_match_the_dataclass():
+    import dataclasses
+    import os
+    from semantic_mapping.config import config_from_dict, load_yaml
+    path = os.path.join(os.path.dirname(__file__), '..', '..', 'config', 'detection.yaml')
+    raw = load_yaml(path)
+    assert set(raw) == {f.name for f in dataclasses.fields(DetectionConfig)}
+    assert config_from_dict(DetectionConfig, raw) == DetectionConfig()

@@ -9,6 +9,7 @@ runs every backend's output through the same ByteTrack and publisher.
 
 from __future__ import annotations
 
+import os
 from typing import List, Optional
 
 import numpy as np
@@ -83,7 +84,7 @@ class OnnxBackend(Backend):
     def describe(self) -> str:
         m = self.model
         return ('onnx backend: %s, input %dx%d, stride %d, %d classes, providers %s%s'
-                % (self.cfg.model_path, m.input_size[1], m.input_size[0], m.stride,
+                % (os.path.realpath(self.cfg.model_path), m.input_size[1], m.input_size[0], m.stride,
                    m.num_classes, ', '.join(m.providers),
                    ', classes %s' % self.cfg.classes if self.cfg.classes else ''))
 
