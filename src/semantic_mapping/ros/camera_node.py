@@ -99,7 +99,10 @@ class CameraNode:
         header.stamp = stamp
         self._seq += 1
         if self.tf is not None and frame.transforms:
-            self.tf.sendTransform(tf_message(frame.transforms, stamp_to_sec(stamp)).transforms)
+            tfs = tf_message(frame.transforms, 0.0).transforms
+            for ts in tfs:
+                ts.header.stamp = stamp  # exactly the images' stamp
+            self.tf.sendTransform(tfs)
         info = camera_info_from_intrinsics(frame.intrinsics, header)
         self.pub_color.publish(numpy_to_image(frame.rgb, 'rgb8', header))
         self.pub_color_info.publish(info)
