@@ -1,0 +1,295 @@
+"""The mapping node: ``DetectionArray`` -> one world-frame ``ObjectArray`` per frame.
+
+Topics (private names; ``launch/mapping.launch`` remaps them):
+
+* ``~detections`` (in, ``semantic_mapping/DetectionArray``): masks, depth and camera_info of one
+  colour frame (public name ``/detection_results``).
+* ``~objects`` (out, ``semantic_mapping/ObjectArray``): the frame's objects, header = world frame
+  and the input stamp; each object has id 0, the detection's label, class id, score and track
+  id, its cleaned cloud, centroid and box (public name ``/objects``).
+
+Split in three so that the work can be tested and benchmarked without a master:
+:class:`ResettingTfListener` (fills a tf2 buffer; clears it, static transforms kept, when
+time jumps backwards), :class:`MappingProcessor` (message -> ObjectArray message, tf2 lookup
+included; no publishers or subscribers) and :class:`MappingNode` (subscriber, newest-wins queue
+of one, worker thread, publisher, diagnostics).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Dict, Optional, Tuple
+
+import numpy as np
+import rospy
+import tf2_py as tf2
+import tf2_ros
+from tf2_msgs.msg import TFMessage
+
+from semantic_mapping.mapping import FrameError, FrameResult, MappingConfig, map_frame
+from semantic_mapping.msg import DetectionArray, ObjectArray
+from semantic_mapping.ros.conversions import (ConversionError, msg_to_frame, object_to_msg,
+                                              stamp_to_sec, transform_to_matrix)
+from semantic_mapping.ros.diagnostics import StatsPublisher
+from semantic_mapping.timing import StageStats
+
+#: Counters the node publishes on /diagnostics (all start at 0).
+COUNTERS = ('frames_received', 'frames_published', 'frames_dropped_busy',
+            'frames_dropped_bad_input', 'frames_dropped_no_transform', 'objects_received',
+            'objects_published', 'objects_dropped_too_few_points', 'objects_dropped_low_score',
+            'points_mask', 'points_projected', 'points_voxel', 'points_sor', 'points_ror',
+            'tf_resets')
+
+
+class DropFrame(Exception):
+    """A frame cannot be mapped. ``reason`` is the counter suffix (``bad_input``,
+    ``no_transform``); the text says what was wrong, with frames and stamps, and what to do."""
+
+    def __init__(self, reason: str, text: str):
+        super().__init__(text)
+        self.reason = reason
+
+
+class ResettingTfListener:
+    """Fills ``buffer`` from ``/tf`` and ``/tf_static``, like ``tf2_ros.TransformListener``.
+
+    When ROS time jumps backwards (``rosbag play --loop`` with ``use_sim_time``) or
+    :meth:`reset` is called, the buffer is cleared and the static transforms received so far are
+    put back (``/tf_static`` is latched and is not sent again, so the stock listener loses them).
+    """
+
+    def __init__(self, buffer: tf2_ros.Buffer, on_reset=None):
+        self.buffer = buffer
+        self.on_reset = on_reset
+        self._lock = threading.Lock()
+        self._static: Dict[Tuple[str, str], object] = {}
+        self._last_now = rospy.Time.now()
+        self._subs = [rospy.Subscriber('/tf', TFMessage, self._on_tf, queue_size=100),
+                      rospy.Subscriber('/tf_static', TFMessage, self._on_tf_static,
+                                       queue_size=100)]
+
+    def check_time(self) -> None:
+        """Reset when ROS time is earlier than at the previous call."""
+        now = rospy.Time.now()
+        with self._lock:
+            jumped = now < self._last_now
+            back = (self._last_now - now).to_sec()
+            self._last_now = now
+        if jumped:
+            self.reset('ROS time jumped back %.3f s (bag loop?)' % back)
+
+    def reset(self, why: str) -> None:
+        with self._lock:
+            self.buffer.clear()
+            for (authority, _), t in self._static.items():
+                self.buffer.set_transform_static(t, authority)
+        rospy.logwarn('%s: cleared the tf buffer (%d static transforms kept): %s',
+                      rospy.get_name(), len(self._static), why)
+        if self.on_reset is not None:
+            self.on_reset()
+
+    def _on_tf(self, msg: TFMessage) -> None:
+        self.check_time()
+        who = msg._connection_header.get('callerid', 'default_authority')
+        with self._lock:
+            for t in msg.transforms:
+                self.buffer.set_transform(t, who)
+
+    def _on_tf_static(self, msg: TFMessage) -> None:
+        self.check_time()
+        who = msg._connection_header.get('callerid', 'default_authority')
+        with self._lock:
+            for t in msg.transforms:
+                self._static[(who, t.child_frame_id)] = t
+                self.buffer.set_transform_static(t, who)
+
+    def unregister(self) -> None:
+        for s in self._subs:
+            s.unregister()
+
+
+class MappingProcessor:
+    """DetectionArray -> ObjectArray with ``T_world_camera`` from a tf2 buffer (no ROS graph).
+
+    Stages timed into ``stats``: ``convert``, ``tf``, ``project``, ``filter``, ``box``,
+    ``to_msg`` and ``total``; the counters of :data:`COUNTERS` for objects and points.
+    """
+
+    def __init__(self, cfg: MappingConfig, buffer: tf2_ros.Buffer,
+                 stats: Optional[StageStats] = None):
+        self.cfg = cfg
+        self.buffer = buffer
+        self.stats = stats if stats is not None else StageStats()
+
+    def lookup(self, camera_frame: str, stamp: rospy.Time) -> np.ndarray:
+        """``T_world_camera`` (4, 4) float64 at ``stamp``; waits up to ``cfg.tf_timeout``.
+
+        Raises:
+            DropFrame('no_transform'): naming both frames, the stamp and tf2's reason.
+        """
+        world = self.cfg.world_frame
+        if not camera_frame:
+            raise DropFrame('bad_input', 'DetectionArray has an empty header.frame_id at stamp '
+                            '%.6f; the detection node must copy the colour image header'
+                            % stamp_to_sec(stamp))
+        try:
+            t = self.buffer.lookup_transform_core(world, camera_frame, stamp)
+        except tf2.TransformException as first:
+            error = first
+            t = None
+            if self.cfg.tf_timeout > 0.0:
+                try:
+                    if self.buffer.can_transform(world, camera_frame, stamp,
+                                                 rospy.Duration.from_sec(self.cfg.tf_timeout)):
+                        t = self.buffer.lookup_transform_core(world, camera_frame, stamp)
+                except tf2.TransformException as again:
+                    error = again
+                except rospy.ROSTimeMovedBackwardsException:
+                    error = 'ROS time moved backwards while waiting'
+            if t is None:
+                raise DropFrame('no_transform',
+                                'no transform from %r to %r at stamp %.6f (waited %.3f s): %s. '
+                                'Is the camera in the tf tree (rosrun tf tf_monitor %s %s)? For a '
+                                'bag: use_sim_time:=true and rosbag play --clock.'
+                                % (camera_frame, world, stamp_to_sec(stamp),
+                                   self.cfg.tf_timeout, str(error).strip(), world, camera_frame))
+        return transform_to_matrix(t.transform)
+
+    def process(self, msg: DetectionArray) -> Tuple[ObjectArray, FrameResult]:
+        """Map one frame.
+
+        Returns:
+            (the ObjectArray to publish, the per-detection results with point counts).
+
+        Raises:
+            DropFrame: bad input (encoding, depth/camera_info or box/depth size mismatch, zero
+                focal length) or no usable transform. The text names frames and stamps.
+        """
+        t0 = time.perf_counter()
+        stats = self.stats
+        stamp = msg.header.stamp
+        with stats.time('convert'):
+            try:
+                frame = msg_to_frame(msg)
+            except ConversionError as exc:
+                raise DropFrame('bad_input', 'frame %r at stamp %.6f: %s'
+                                % (msg.header.frame_id, stamp_to_sec(stamp), exc))
+        stats.count('objects_received', len(frame.instances))
+        if frame.instances:
+            with stats.time('tf'):
+                T_world_camera = self.lookup(frame.frame_id, stamp)
+            try:
+                result = map_frame(frame, T_world_camera, self.cfg, stats)
+            except FrameError as exc:
+                raise DropFrame('bad_input', 'frame %r at stamp %.6f: %s'
+                                % (frame.frame_id, frame.stamp, exc))
+        else:
+            result = FrameResult(objects=[], instances=[])
+        with stats.time('to_msg'):
+            out = ObjectArray()
+            out.header.stamp = stamp
+            out.header.frame_id = self.cfg.world_frame
+            out.objects = []
+            for obj in result.objects:
+                m = object_to_msg(obj)
+                m.header.stamp = stamp
+                m.cloud.header.stamp = stamp
+                m.first_seen = m.last_seen = stamp
+                out.objects.append(m)
+        for reason, n in result.dropped().items():
+            stats.count('objects_dropped_' + reason, n)
+        totals: Dict[str, int] = {}
+        for r in result.instances:
+            for k, v in r.counts.items():
+                totals[k] = totals.get(k, 0) + v
+        for k in ('mask', 'projected', 'voxel', 'sor', 'ror'):
+            if k in totals:
+                stats.count('points_' + k, totals[k])
+        stats.add('total', time.perf_counter() - t0)
+        return out, result
+
+
+class MappingNode:
+    """Subscriber, newest-wins queue of one, worker thread, publisher and diagnostics."""
+
+    def __init__(self, cfg: MappingConfig):
+        self.cfg = cfg
+        self.stats = StageStats()
+        for name in COUNTERS:
+            self.stats.count(name, 0)
+        self.buffer = tf2_ros.Buffer(cache_time=rospy.Duration.from_sec(cfg.tf_cache_time),
+                                     debug=False)
+        self.listener = ResettingTfListener(self.buffer,
+                                            on_reset=lambda: self.stats.count('tf_resets'))
+        self.processor = MappingProcessor(cfg, self.buffer, self.stats)
+        self._cv = threading.Condition()
+        self._pending: Optional[Tuple[DetectionArray, float]] = None
+        self._last_stamp: Optional[float] = None
+        self._running = True
+        self.pub = rospy.Publisher('~objects', ObjectArray, queue_size=5)
+        self.stats_pub = StatsPublisher(self.stats, cfg.stats_period, cfg.stats_log_every)
+        self._worker = threading.Thread(target=self._loop, name='mapping_worker', daemon=True)
+        self._worker.start()
+        self.sub = rospy.Subscriber('~detections', DetectionArray, self._on_detections,
+                                    queue_size=1, buff_size=1 << 24, tcp_nodelay=True)
+        rospy.loginfo('%s: mapping %s into %r, publishing %s', rospy.get_name(),
+                      self.sub.resolved_name, cfg.world_frame, self.pub.resolved_name)
+
+    def _on_detections(self, msg: DetectionArray) -> None:
+        self.stats.count('frames_received')
+        with self._cv:
+            if self._pending is not None:
+                self.stats.count('frames_dropped_busy')
+            self._pending = (msg, time.perf_counter())
+            self._cv.notify()
+
+    def _loop(self) -> None:
+        while self._running and not rospy.is_shutdown():
+            with self._cv:
+                if self._pending is None:
+                    self._cv.wait(0.5)
+                item, self._pending = self._pending, None
+            if item is not None:
+                self._handle(*item)
+
+    def _check_jump(self, msg: DetectionArray) -> None:
+        self.listener.check_time()
+        stamp = stamp_to_sec(msg.header.stamp)
+        last, self._last_stamp = self._last_stamp, stamp
+        if last is not None and stamp < last - self.cfg.stamp_jump_reset:
+            self.listener.reset('frame stamp jumped back from %.3f to %.3f s' % (last, stamp))
+
+    def _handle(self, msg: DetectionArray, received: float) -> None:
+        self._check_jump(msg)
+        try:
+            out, _ = self.processor.process(msg)
+        except rospy.ROSInterruptException:
+            return  # shutting down
+        except DropFrame as exc:
+            self.stats.count('frames_dropped_' + exc.reason)
+            rospy.logwarn_throttle(5.0, '%s: dropped a frame: %s' % (rospy.get_name(), exc))
+            return
+        except Exception as exc:  # noqa: BLE001 - a bad frame must not stop the node
+            self.stats.count('frames_dropped_bad_input')
+            rospy.logerr_throttle(5.0, '%s: dropped frame %r at stamp %.6f: unexpected %s: %s'
+                                  % (rospy.get_name(), msg.header.frame_id,
+                                     stamp_to_sec(msg.header.stamp), type(exc).__name__, exc))
+            return
+        with self.stats.time('publish'):
+            try:
+                self.pub.publish(out)
+            except rospy.ROSException:
+                return
+        self.stats.count('frames_published')
+        self.stats.count('objects_published', len(out.objects))
+        self.stats.add('latency', time.perf_counter() - received)
+
+    def shutdown(self) -> None:
+        self._running = False
+        with self._cv:
+            self._cv.notify()
+        self.stats_pub.shutdown()
+        self.sub.unregister()
+        self.listener.unregister()
+

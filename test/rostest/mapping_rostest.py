@@ -1,0 +1,188 @@
+#!/usr/bin/env python3
+"""rostest: DetectionArrays into the mapping node (static tf, simulated time) -> ObjectArrays."""
+
+import threading
+import time
+import unittest
+
+import numpy as np
+import rospy
+import rostest
+from diagnostic_msgs.msg import DiagnosticArray
+from rosgraph_msgs.msg import Clock
+
+from semantic_mapping.geometry import CameraIntrinsics
+from semantic_mapping.msg import DetectionArray, ObjectArray
+from semantic_mapping.ros.conversions import cloud_to_points, frame_to_msg
+from semantic_mapping.types import DetectionFrame, Instance
+
+INTR = CameraIntrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480)
+# the static tf of mapping.test: optical z = map x, optical x = map -y, optical y = map -z
+R_WC = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+t_WC = np.array([0.5, 0.0, 1.2])
+
+
+class SimClock:
+    """Publishes /clock every 10 ms of wall time; :meth:`set` jumps it (e.g. back, a bag loop)."""
+
+    def __init__(self, start: float):
+        self._pub = rospy.Publisher('/clock', Clock, queue_size=10)
+        self._t = start
+        self._lock = threading.Lock()
+        self._run = True
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def set(self, t: float) -> None:
+        with self._lock:
+            self._t = t
+
+    def _loop(self) -> None:
+        while self._run:
+            with self._lock:
+                self._t += 0.01
+                t = self._t
+            self._pub.publish(Clock(clock=rospy.Time.from_sec(t)))
+            time.sleep(0.01)
+
+    def stop(self) -> None:
+        self._run = False
+
+
+def box(x, y, w, h, label, track_id):
+    return Instance(class_id=56, label=label, score=0.9, box=(x, y, w, h),
+                    mask=np.ones((h, w), bool), track_id=track_id)
+
+
+def frame(stamp, instances, depth_m=2.0, frame_id='camera_color_optical_frame', intr=INTR):
+    depth = np.full((intr.height, intr.width), int(depth_m * 1000), np.uint16)
+    return frame_to_msg(DetectionFrame(stamp, frame_id, instances, depth, intr))
+
+
+class MappingTest(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.clock = SimClock(100.0)
+        cls.received = []
+        cls.diag = {}
+        cls.cv = threading.Condition()
+        cls.pub = rospy.Publisher('/detection_results', DetectionArray, queue_size=5)
+        rospy.Subscriber('/objects', ObjectArray, cls._on_objects)
+        rospy.Subscriber('/diagnostics', DiagnosticArray, cls._on_diag)
+        deadline = time.monotonic() + 30.0
+        while cls.pub.get_num_connections() == 0 and time.monotonic() < deadline:
+            time.sleep(0.1)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.clock.stop()
+
+    @classmethod
+    def _on_objects(cls, msg):
+        with cls.cv:
+            cls.received.append(msg)
+            cls.cv.notify_all()
+
+    @classmethod
+    def _on_diag(cls, msg):
+        for s in msg.status:
+            if s.name == '/mapping':
+                with cls.cv:
+                    cls.diag = {kv.key: kv.value for kv in s.values}
+                    cls.cv.notify_all()
+
+    def send(self, msg, timeout=15.0):
+        """Publish a DetectionArray; the ObjectArray with its stamp, or None after ``timeout``."""
+        self.assertGreater(self.pub.get_num_connections(), 0, 'mapping node not subscribed')
+        self.pub.publish(msg)
+        deadline = time.monotonic() + timeout
+        with self.cv:
+            while time.monotonic() < deadline:
+                for m in self.received:
+                    if m.header.stamp == msg.header.stamp:
+                        return m
+                self.cv.wait(0.1)
+        return None
+
+    def counter(self, name, at_least, timeout=15.0):
+        deadline = time.monotonic() + timeout
+        value = None
+        with self.cv:
+            while time.monotonic() < deadline:
+                value = int(self.diag.get(name, -1))
+                if value >= at_least:
+                    return value
+                self.cv.wait(0.2)
+        self.fail('counter %s = %s after %.0f s, expected >= %d (diagnostics: %s)'
+                  % (name, value, timeout, at_least, self.diag))
+
+    def check_world_points(self, obj, x, y, w, h, depth_m=2.0):
+        pts = cloud_to_points(obj.cloud)
+        self.assertGreaterEqual(pts.shape[0], 5)
+        # the plane 2 m ahead of the camera is the plane map x = 2.5
+        np.testing.assert_allclose(pts[:, 0], 0.5 + depth_m, atol=0.01)
+        # inside the box's frustum: map y = -X, map z = 1.2 - Y
+        X = (np.array([x, x + w - 1]) - INTR.cx) * depth_m / INTR.fx
+        Y = (np.array([y, y + h - 1]) - INTR.cy) * depth_m / INTR.fy
+        self.assertTrue(np.all((pts[:, 1] >= -X[1] - 0.02) & (pts[:, 1] <= -X[0] + 0.02)))
+        self.assertTrue(np.all((pts[:, 2] >= 1.2 - Y[1] - 0.02) & (pts[:, 2] <= 1.2 - Y[0] + 0.02)))
+        c = obj.centroid
+        cam = np.array([(x + (w - 1) / 2 - INTR.cx) * depth_m / INTR.fx,
+                        (y + (h - 1) / 2 - INTR.cy) * depth_m / INTR.fy, depth_m])
+        np.testing.assert_allclose([c.x, c.y, c.z], R_WC @ cam + t_WC, atol=0.03)
+
+    def test_1_objects_in_world_frame(self):
+        msg = frame(100.5, [box(100, 120, 120, 100, 'tv', 3), box(400, 260, 90, 80, 'chair', 8)])
+        out = self.send(msg)
+        self.assertIsNotNone(out, 'no ObjectArray for the frame at 100.5 s')
+        self.assertEqual(out.header.frame_id, 'map')
+        self.assertEqual(out.header.stamp, msg.header.stamp)
+        self.assertEqual([o.label for o in out.objects], ['tv', 'chair'])
+        self.assertEqual([o.track_id for o in out.objects], [3, 8])
+        for o, (x, y, w, h) in zip(out.objects, [(100, 120, 120, 100), (400, 260, 90, 80)]):
+            self.assertEqual(o.header.frame_id, 'map')
+            self.assertEqual(o.id, 0)
+            self.check_world_points(o, x, y, w, h)
+        self.assertEqual(self.counter('frames_published', 1), int(self.diag['frames_published']))
+
+    def test_2_bad_frames_dropped_node_goes_on(self):
+        bad = frame(101.0, [box(10, 10, 50, 50, 'cup', 1)])
+        bad.camera_info.width, bad.camera_info.height = 1280, 720  # depth/colour size mismatch
+        self.assertIsNone(self.send(bad, timeout=3.0))
+        self.counter('frames_dropped_bad_input', 1)
+        zero_f = frame(101.2, [box(10, 10, 50, 50, 'cup', 1)])
+        zero_f.camera_info.K = [0.0] * 9
+        self.assertIsNone(self.send(zero_f, timeout=3.0))
+        self.counter('frames_dropped_bad_input', 2)
+        no_tf = frame(101.4, [box(10, 10, 50, 50, 'cup', 1)], frame_id='unknown_optical_frame')
+        self.assertIsNone(self.send(no_tf, timeout=3.0))
+        self.counter('frames_dropped_no_transform', 1)
+        good = frame(101.6, [box(300, 200, 60, 60, 'cup', 1)])
+        out = self.send(good)
+        self.assertIsNotNone(out, 'the node stopped mapping after bad frames')
+        self.check_world_points(out.objects[0], 300, 200, 60, 60)
+
+    def test_3_time_jump_back_keeps_static_tf(self):
+        self.clock.set(20.0)  # rosbag play --loop starts over
+        time.sleep(0.5)
+        msg = frame(20.5, [box(200, 150, 80, 80, 'book', 4)], depth_m=1.5)
+        out = self.send(msg)
+        self.assertIsNotNone(out, 'no ObjectArray after time jumped back (tf buffer lost the '
+                                  'static transform?)')
+        self.check_world_points(out.objects[0], 200, 150, 80, 80, depth_m=1.5)
+
+    def test_4_diagnostics_survive_the_time_jump(self):
+        # runs after test_3's jump back: the counters must still be published and count it
+        with self.cv:
+            self.diag = {}
+        try:
+            self.counter('tf_resets', 1, timeout=10.0)
+        except AssertionError:
+            self.fail('no /diagnostics from /mapping after ROS time jumped back: the rospy.Timer '
+                      'of semantic_mapping.ros.diagnostics.StatsPublisher dies with '
+                      'ROSTimeMovedBackwardsException; it needs rospy.Timer(..., reset=True)')
+
+
+if __name__ == '__main__':
+    rospy.init_node('mapping_rostest', anonymous=True)
+    rostest.rosrun('semantic_mapping', 'mapping_rostest', MappingTest)
