@@ -36,6 +36,20 @@ def test_ap_sorts_by_score():
         pytest.approx(0.75)
 
 
+def test_tied_scores_enter_together():
+    # four predictions, one score: one point (P 1/2, R 1) whatever their order -> AP 1/2
+    # (one by one it would be 1 with the TPs first: P 1, 1, 2/3, 1/2 and R 1/2, 1, 1, 1)
+    for is_tp in ([True, True, False, False], [False, False, True, True],
+                  [True, False, True, False]):
+        assert average_precision([1.0] * 4, is_tp, 2) == pytest.approx(0.5)
+    # a tie below a distinct top score: TP(0.9), then {FP, TP} at 0.5 -> P 1, 2/3; R 1/3, 2/3
+    p, r = precision_recall_curve([0.9, 0.5, 0.5], [True, False, True], 3)
+    np.testing.assert_allclose(p, [1.0, 2.0 / 3.0])
+    np.testing.assert_allclose(r, [1.0 / 3.0, 2.0 / 3.0])
+    assert average_precision([0.5, 0.9, 0.5], [True, True, False], 3) == \
+        pytest.approx(1.0 / 3.0 + 1.0 / 3.0 * 2.0 / 3.0)
+
+
 def test_ap_edge_cases():
     assert average_precision([0.9], [True], 0) == 0.0            # Algorithm 5 line 1
     assert average_precision([], [], 2) == 0.0

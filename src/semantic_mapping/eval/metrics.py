@@ -22,9 +22,11 @@ Algorithm 5, so a prediction covering two ground truths counts once); it equals 
 whenever no prediction is matched twice, always so with ``one_to_one``. F1 = 2PR / (P + R).
 Empty ratios are 0.
 
-AP (Algorithm 5): the class's predictions sorted by descending score (stable: ties keep input
-order), cumulative TP and FP, precision made non-increasing from the highest recall down,
-``AP = sum_i (R[i] - R[i-1]) * P[i]`` with ``R[-1] = 0``; a class without ground truth has AP 0.
+AP (Algorithm 5): the class's predictions sorted by descending score, cumulative TP and FP,
+precision and recall at each confidence threshold (each distinct score: tied predictions enter
+together, so their order does not matter), precision made non-increasing from the highest
+recall down, ``AP = sum_i (R[i] - R[i-1]) * P[i]`` with ``R[-1] = 0``; a class without ground
+truth has AP 0. With all scores equal, AP = precision x recall.
 mAP (Algorithm 6) is the mean AP over the classes evaluated (by default every label that occurs
 in the ground truth or the predictions, so a class that exists only in the map counts with
 AP 0, as Algorithm 5's first line says). Macro precision, recall and F1 are means over the same
@@ -126,7 +128,12 @@ def count_duplicates(D: np.ndarray, tau: float) -> int:
 
 def precision_recall_curve(scores: Sequence[float], is_tp: Sequence[bool],
                            n_gt: int) -> Tuple[np.ndarray, np.ndarray]:
-    """Algorithm 5's curve: precision (made non-increasing) and recall per prediction.
+    """Algorithm 5's curve: precision (made non-increasing) and recall at each confidence
+    threshold.
+
+    The thresholds are the distinct scores: predictions with equal scores enter the curve
+    together (one point after the last of them), so the result does not depend on the order
+    of tied predictions.
 
     Args:
         scores: (K,) confidence of the class's predictions.
@@ -134,16 +141,19 @@ def precision_recall_curve(scores: Sequence[float], is_tp: Sequence[bool],
         n_gt: number of ground truths of the class (> 0).
 
     Returns:
-        (precision, recall), each (K,) float64, predictions in descending score order.
+        (precision, recall), each (T,) float64, T = number of distinct scores, by descending
+        score.
     """
     s = np.asarray(scores, dtype=np.float64).reshape(-1)
     t = np.asarray(is_tp, dtype=bool).reshape(-1)
     if s.shape != t.shape:
         raise ValueError('scores and is_tp differ in length (%d vs %d)' % (s.size, t.size))
     order = np.argsort(-s, kind='stable')
-    t = t[order]
+    s, t = s[order], t[order]
     cum_tp = np.cumsum(t).astype(np.float64)
     cum_fp = np.cumsum(~t).astype(np.float64)
+    last_of_score = np.append(s[1:] != s[:-1], True)
+    cum_tp, cum_fp = cum_tp[last_of_score], cum_fp[last_of_score]
     precision = cum_tp / np.maximum(cum_tp + cum_fp, 1.0)
     recall = cum_tp / float(max(n_gt, 1))
     precision = np.maximum.accumulate(precision[::-1])[::-1]
