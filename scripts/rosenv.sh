@@ -8,8 +8,11 @@ if [ ! -f "$root/.ws/devel/setup.bash" ]; then
   echo "no catkin workspace in $root/.ws: run 'make setup' first" >&2
   exit 2
 fi
+# setup.bash reads the positional arguments: keep the command apart while sourcing it
+cmd=("$@")
+set --
 # shellcheck disable=SC1091
 source "$root/.ws/devel/setup.bash"
 export VIRTUAL_ENV="$root/.venv"
 export PATH="$root/.venv/bin:$PATH"
-exec "$@"
+exec "${cmd[@]}"
