@@ -21,4 +21,6 @@
   <arg name="camera" default="false" doc="start the camera node (simulator / folder / RealSense); off: the vendor driver or rosbag play publishes"/>
   <arg name="camera_source" default="" doc="sim | folder | realsense; empty = camera.yaml's"/>
   <include if="$(arg camera)" file="$(find semantic_mapping)/launch/camera.launch" pass_all_args="true"/>
+  <arg name="mapping" default="true" doc="start the mapping node (masks + depth -> world-frame object clouds, /detection_results -> /objects)"/>
+  <include if="$(arg mapping)" file="$(find semantic_mapping)/launch/mapping.launch" pass_all_args="true"/>
 </launch>
