@@ -10,13 +10,16 @@
   <arg name="detections_topic" default="/detection_results"/>
   <arg name="config_dir" default="$(find semantic_mapping)/config" doc="where detection.yaml lives"/>
   <arg name="shared_dir" default="$(eval optenv('SEMANTIC_MAPPING_SHARED', find('semantic_mapping') + '/../shared'))" doc="the shared data directory (beside the repository)"/>
-  <arg name="model_path" default="$(arg shared_dir)/models/yolov8n-seg-coco-int8.onnx" doc="YOLOv8-seg ONNX export"/>
+  <arg name="model_path" default="" doc="YOLOv8-seg ONNX export; empty = the shared model, shared_dir/models/yolov8n-seg-coco-int8.onnx"/>
   <arg name="backend" default="" doc="onnx | ground_truth; empty = detection.yaml's"/>
   <arg name="providers" default="" doc="onnxruntime execution providers (YAML list); empty = detection.yaml's"/>
 
   <node pkg="semantic_mapping" type="detection_node" name="detection" output="screen">
+    <!-- numpy's OpenBLAS threads cost more than they save on the node's small matrices and
+         compete with onnxruntime's own threads -->
+    <env name="OPENBLAS_NUM_THREADS" value="1"/>
     <rosparam command="load" file="$(arg config_dir)/detection.yaml"/>
-    <param name="model_path" value="$(arg model_path)"/>
+    <param name="model_path" value="$(eval arg('model_path') or arg('shared_dir') + '/models/yolov8n-seg-coco-int8.onnx')"/>
     <param if="$(eval backend != '')" name="backend" value="$(arg backend)"/>
     <rosparam if="$(eval providers != '')" param="providers" subst_value="true">$(arg providers)</rosparam>
     <remap from="~color" to="$(arg color_topic)"/>

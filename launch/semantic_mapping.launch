@@ -21,6 +21,9 @@
   <arg name="camera" default="false" doc="start the camera node (simulator / folder / RealSense); off: the vendor driver or rosbag play publishes"/>
   <arg name="camera_source" default="" doc="sim | folder | realsense; empty = camera.yaml's"/>
   <include if="$(arg camera)" file="$(find semantic_mapping)/launch/camera.launch" pass_all_args="true"/>
+  <arg name="detection" default="true" doc="start the detection node (YOLOv8-seg + ByteTrack)"/>
+  <arg name="model_path" default="" doc="YOLOv8-seg ONNX export for the detection node; empty = the shared model"/>
+  <include if="$(arg detection)" file="$(find semantic_mapping)/launch/detection.launch" pass_all_args="true"/>
   <arg name="mapping" default="true" doc="start the mapping node (masks + depth -> world-frame object clouds, /detection_results -> /objects)"/>
   <include if="$(arg mapping)" file="$(find semantic_mapping)/launch/mapping.launch" pass_all_args="true"/>
 </launch>

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from semantic_mapping.detection.bytetrack import (ByteTracker, iou_matrix, linear_assignment,
-                                                  KalmanFilterXYAH, tlwh_to_xyah)
+from semantic_mapping.detection.bytetrack import (ByteTracker, KalmanFilterXYAH, iou_matrix,
+                                                  linear_assignment, solve_spd, tlwh_to_xyah)
 from semantic_mapping.detection.config import TrackerConfig
 from semantic_mapping.types import Instance
 
@@ -36,10 +36,19 @@ def test_kalman_follows_constant_velocity():
     mean, cov = kf.initiate(tlwh_to_xyah(np.array([0, 0, 20, 40.0])))
     for k in range(1, 15):
         m, c = kf.predict(mean[None], cov[None])
-        mean, cov = kf.update(m[0], c[0], tlwh_to_xyah(np.array([5.0 * k, 0, 20, 40])))
+        mean, cov = kf.update(m, c, tlwh_to_xyah(np.array([5.0 * k, 0, 20, 40]))[None])
+        mean, cov = mean[0], cov[0]
     m, _ = kf.predict(mean[None], cov[None])
     assert m[0, 0] == pytest.approx(10 + 5.0 * 15, abs=1.0)  # centre x after one more step
     assert m[0, 4] == pytest.approx(5.0, abs=0.3)
+
+
+def test_solve_spd_matches_lapack():
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(6, 4, 4))
+    A = M @ np.swapaxes(M, 1, 2) + 4 * np.eye(4)
+    B = rng.normal(size=(6, 4, 8))
+    assert np.allclose(solve_spd(A, B), np.linalg.solve(A, B))
 
 
 def test_crossing_targets_keep_their_ids():

@@ -71,17 +71,43 @@ class KalmanFilterXYAH:
         covs = self.F @ covs @ self.F.T + Q
         return means, covs
 
-    def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray
+    def update(self, means: np.ndarray, covs: np.ndarray, z: np.ndarray
                ) -> Tuple[np.ndarray, np.ndarray]:
-        """Correct one track (8,), (8, 8) with a measurement (4,)."""
-        h = mean[3]
-        R = np.diag(np.array([_STD_POS * h, _STD_POS * h, 1e-1, _STD_POS * h]) ** 2)
-        S = self.H @ cov @ self.H.T + R
-        PHt = cov @ self.H.T
-        K = np.linalg.solve(S, PHt.T).T
-        mean = mean + K @ (z - self.H @ mean)
-        cov = cov - K @ S @ K.T
-        return mean, cov
+        """Correct (N, 8) means and (N, 8, 8) covariances with (N, 4) measurements."""
+        h = means[:, 3]
+        r = np.stack([_STD_POS * h, _STD_POS * h, np.full_like(h, 1e-1), _STD_POS * h], axis=1)
+        S = covs[:, :4, :4].copy()  # H P H^T with H = [I 0]
+        idx = np.arange(4)
+        S[:, idx, idx] += r ** 2
+        PHt = covs[:, :, :4]  # (N, 8, 4)
+        K = np.swapaxes(solve_spd(S, np.swapaxes(PHt, 1, 2)), 1, 2)  # (N, 8, 4)
+        innov = z - means[:, :4]
+        means = means + np.einsum('nij,nj->ni', K, innov)
+        covs = covs - K @ S @ np.swapaxes(K, 1, 2)
+        return means, covs
+
+
+def solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """X with A X = B for a batch of small symmetric positive-definite systems.
+
+    Gaussian elimination (no pivoting needed for SPD matrices) vectorized over the batch: for
+    4x4 systems it avoids a LAPACK call per track, whose thread start-up dominates on a busy CPU.
+
+    Args:
+        A: (N, n, n); B: (N, n, k). Returns (N, n, k).
+    """
+    A = np.array(A, dtype=np.float64, copy=True)
+    X = np.array(B, dtype=np.float64, copy=True)
+    n = A.shape[1]
+    for k in range(n):
+        piv = A[:, k, k][:, None]
+        f = A[:, k + 1:, k] / piv  # (N, n-k-1)
+        A[:, k + 1:, k:] -= f[:, :, None] * A[:, k, k:][:, None, :]
+        X[:, k + 1:] -= f[:, :, None] * X[:, k][:, None, :]
+    for k in range(n - 1, -1, -1):
+        X[:, k] = (X[:, k] - np.einsum('nj,njk->nk', A[:, k, k + 1:], X[:, k + 1:])) \
+            / A[:, k, k][:, None]
+    return X
 
 
 # ------------------------------------------------------------------------------------- helpers
@@ -215,14 +241,21 @@ class ByteTracker:
         for t, m, c in zip(tracks, means, covs):
             t.mean, t.cov = m, c
 
-    def _update(self, t: Track, d: _Det, refind: bool) -> None:
-        z = tlwh_to_xyah(np.asarray(d.instance.box, dtype=np.float64))
-        t.mean, t.cov = self.kf.update(t.mean, t.cov, z)
-        t.instance = d.instance
-        t.state = TRACKED
-        t.is_activated = True
-        t.frame_id = self.frame_id
-        t.tracklet_len = 0 if refind else t.tracklet_len + 1
+    def _update(self, pairs: Sequence[Tuple[Track, _Det]], refind: Sequence[bool]) -> None:
+        """Correct the matched tracks with their detections (one batched Kalman update)."""
+        if not pairs:
+            return
+        z = np.stack([tlwh_to_xyah(np.asarray(d.instance.box, dtype=np.float64))
+                      for _, d in pairs])
+        means, covs = self.kf.update(np.stack([t.mean for t, _ in pairs]),
+                                     np.stack([t.cov for t, _ in pairs]), z)
+        for (t, d), m, c, rf in zip(pairs, means, covs, refind):
+            t.mean, t.cov = m, c
+            t.instance = d.instance
+            t.state = TRACKED
+            t.is_activated = True
+            t.frame_id = self.frame_id
+            t.tracklet_len = 0 if rf else t.tracklet_len + 1
 
     # ---------------------------------------------------------------------------------- update
     def update(self, instances: Sequence[Instance]) -> List[Instance]:
@@ -259,19 +292,17 @@ class ByteTracker:
         # 1. high detections vs tracked + lost
         cost = self._distance(pool, high, cfg.fuse_score)
         matches, u_track, u_high = linear_assignment(cost, cfg.match_thresh)
-        for ti, di in matches:
-            t = pool[ti]
-            was_lost = t.state != TRACKED
-            self._update(t, high[di], refind=was_lost)
-            (refound if was_lost else activated).append(t)
+        was_lost = [pool[ti].state != TRACKED for ti, _ in matches]
+        self._update([(pool[ti], high[di]) for ti, di in matches], was_lost)
+        for (ti, _), wl in zip(matches, was_lost):
+            (refound if wl else activated).append(pool[ti])
 
         # 2. low detections vs the still-unmatched tracked tracks
         remaining = [pool[i] for i in u_track if pool[i].state == TRACKED]
         cost = self._distance(remaining, low, False)
         matches, u_rem, _ = linear_assignment(cost, cfg.second_match_thresh)
-        for ti, di in matches:
-            self._update(remaining[ti], low[di], refind=False)
-            activated.append(remaining[ti])
+        self._update([(remaining[ti], low[di]) for ti, di in matches], [False] * len(matches))
+        activated.extend(remaining[ti] for ti, _ in matches)
         for i in u_rem:
             t = remaining[i]
             t.state = LOST
@@ -281,9 +312,8 @@ class ByteTracker:
         rest = [high[i] for i in u_high]
         cost = self._distance(unconfirmed, rest, cfg.fuse_score)
         matches, u_unconf, u_rest = linear_assignment(cost, cfg.unconfirmed_match_thresh)
-        for ti, di in matches:
-            self._update(unconfirmed[ti], rest[di], refind=False)
-            activated.append(unconfirmed[ti])
+        self._update([(unconfirmed[ti], rest[di]) for ti, di in matches], [False] * len(matches))
+        activated.extend(unconfirmed[ti] for ti, _ in matches)
         for i in u_unconf:
             unconfirmed[i].state = REMOVED
             removed.append(unconfirmed[i])

@@ -270,15 +270,15 @@ def decode(output0: np.ndarray, output1: np.ndarray, lb: Letterbox, conf_thresho
         raise ValueError('output0 has %d rows; expected 4 box + nc classes + %d mask coefficients'
                          % (pred.shape[0], nm))
     cls_scores = pred[4:4 + nc]
-    best = cls_scores.argmax(axis=0)
-    conf = cls_scores[best, np.arange(cls_scores.shape[1])]
-    keep = conf > conf_threshold
+    conf = cls_scores.max(axis=0)  # a row-wise reduction: much faster than argmax over axis 0
+    idx = np.flatnonzero(conf > conf_threshold)
+    best = cls_scores[:, idx].argmax(axis=0).astype(np.int64)
     if allowed_classes is not None:
-        keep &= np.isin(best, np.asarray(list(allowed_classes), dtype=np.int64))
-    idx = np.flatnonzero(keep)
+        ok = np.isin(best, np.asarray(list(allowed_classes), dtype=np.int64))
+        idx, best = idx[ok], best[ok]
     if idx.size == 0:
         return Decoded.empty()
-    conf, best = conf[idx].astype(np.float32), best[idx].astype(np.int64)
+    conf = conf[idx].astype(np.float32)
     cx, cy, bw, bh = (pred[k, idx].astype(np.float32) for k in range(4))
     xyxy = np.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], axis=1)
     kept = nms(xyxy + (best.astype(np.float32) * np.float32(MAX_WH))[:, None], conf,
