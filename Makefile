@@ -27,7 +27,7 @@ APT_PKGS := ros-core rosbash rosout catkin ros-message-generation ros-message-ru
 
 PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard msg/*.msg srv/*.srv)
 
-.PHONY: help setup apt venv build test unit rostest py38 demo bench clean
+.PHONY: help setup apt venv links build test unit rostest py38 demo bench clean
 
 help:
 	@echo "make demo   - run the pipeline on the built-in data (does set-up first)"
@@ -56,11 +56,22 @@ $(STAMPS)/venv: requirements.txt requirements-test.txt
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt -r requirements-test.txt
 	@touch $@
 
-build: $(STAMPS)/build
+build: links $(STAMPS)/build
 
-$(STAMPS)/build: $(STAMPS)/venv $(PKG_SOURCES)
-	@mkdir -p $(WS)/src $(STAMPS)
-	@ln -sfn $(ROOT) $(WS)/src/semantic_mapping
+# The workspace's package directory links each top-level entry of the repository (not the
+# repository itself, which holds .ws and .venv: rosrun/roslaunch would crawl into them).
+WS_PKG    := $(WS)/src/semantic_mapping
+WS_LINKED := $(filter-out out,$(notdir $(wildcard $(ROOT)/*)))
+
+links:
+	@mkdir -p $(WS)/src
+	@if [ -L $(WS_PKG) ]; then rm $(WS_PKG); fi
+	@mkdir -p $(WS_PKG)
+	@find $(WS_PKG) -maxdepth 1 -xtype l -delete
+	@for e in $(WS_LINKED); do ln -sfn $(ROOT)/$$e $(WS_PKG)/$$e; done
+
+$(STAMPS)/build: $(STAMPS)/venv $(PKG_SOURCES) | links
+	@mkdir -p $(STAMPS)
 	cd $(WS) && unset PYTHONPATH CMAKE_PREFIX_PATH && catkin_make -DPYTHON_EXECUTABLE=$(PY) \
 	    -DCATKIN_ENABLE_TESTING=ON -DCMAKE_BUILD_TYPE=Release > $(WS)/build.log 2>&1 \
 	    || { tail -40 $(WS)/build.log; exit 1; }
