@@ -158,6 +158,13 @@ def test_missing_and_corrupt_model_give_clear_errors(tmp_path):
         YoloSegmenter('')
 
 
+def test_wrong_signature_model_says_what_was_found():
+    import os
+    path = os.path.join(os.path.dirname(__file__), '..', 'fixtures', 'detection', 'not_yolo.onnx')
+    with pytest.raises(ModelError, match=r"not a YOLOv8-seg export: found inputs \[\('images'"):
+        YoloSegmenter(path)
+
+
 def test_config_validation():
     with pytest.raises(ValueError):
         DetectionConfig(conf_threshold=2.0)
