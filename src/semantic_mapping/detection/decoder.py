@@ -175,16 +175,27 @@ def _linear_taps(n_out: int, n_in: int, start: int, stop: int
     return i0, i1, (src - i0).astype(np.float32)
 
 
+def _taps_matrix(n_out: int, n_in: int, start: int, stop: int) -> Tuple[np.ndarray, int]:
+    """The (stop - start, span) float32 bilinear weights of output samples start..stop-1 over
+    the source samples lo..lo+span-1, and lo."""
+    i0, i1, w = _linear_taps(n_out, n_in, start, stop)
+    lo = int(i0.min())
+    W = np.zeros((stop - start, int(i1.max()) + 1 - lo), dtype=np.float32)
+    r = np.arange(stop - start)
+    np.add.at(W, (r, i0 - lo), 1 - w)
+    np.add.at(W, (r, i1 - lo), w)
+    return W, lo
+
+
 def _resize_region(img: np.ndarray, out_h: int, out_w: int, r0: int, r1: int, c0: int,
                    c1: int) -> np.ndarray:
     """Rows r0..r1-1, columns c0..c1-1 of the bilinear resize of the (h, w) ``img`` to
-    (out_h, out_w), computed only there."""
-    y0, y1, wy = _linear_taps(out_h, img.shape[0], r0, r1)
-    x0, x1, wx = _linear_taps(out_w, img.shape[1], c0, c1)
-    lo, hi = int(x0.min()), int(x1.max()) + 1
-    sub = img[:, lo:hi]
-    rows = sub[y0] * (1 - wy)[:, None] + sub[y1] * wy[:, None]
-    return rows[:, x0 - lo] * (1 - wx) + rows[:, x1 - lo] * wx
+    (out_h, out_w), computed only there, as two small matrix products
+    (row weights @ source @ column weights)."""
+    Wy, ylo = _taps_matrix(out_h, img.shape[0], r0, r1)
+    Wx, xlo = _taps_matrix(out_w, img.shape[1], c0, c1)
+    sub = img[ylo:ylo + Wy.shape[1], xlo:xlo + Wx.shape[1]]
+    return (Wy @ sub) @ Wx.T
 
 
 def masks_in_boxes(protos: np.ndarray, coeffs: np.ndarray, xyxy: np.ndarray, lb: Letterbox,
