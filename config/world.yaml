@@ -13,6 +13,7 @@ cleaning:
   ror_nb_points: 4            # radius outlier removal: min points within ror_radius, 0 = off
   ror_radius: 0.08            # m
   min_points: 5               # observations with fewer points are refused
+merge_mode: incremental       # clean only what a view adds (with its surroundings); full = re-clean all
 # Confirmation and clean-up
 confirm_detections: 3         # confirmed once seen in this many frames ...
 confirm_window: 10.0          # s ... within this window; unconfirmed older ones are removed

@@ -67,6 +67,52 @@ def unpack_keys(keys: np.ndarray) -> np.ndarray:
     return out - _OFFSET
 
 
+def point_keys(points: np.ndarray, cell: float) -> np.ndarray:
+    """The cell key of every point.
+
+    Args:
+        points: (N, 3) float, metres.
+        cell: cell size, metres, > 0.
+
+    Returns:
+        (N,) int64, one key per row in input order; -1 for a non-finite row or one outside the
+        packable range (valid keys are >= 0).
+    """
+    cell = _check_cell(cell)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if pts.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    with np.errstate(invalid='ignore'):
+        idx = np.floor(pts / cell)
+        ok = np.all(np.isfinite(idx), axis=1) & np.all(np.abs(idx) < _OFFSET, axis=1)
+    out = np.full(pts.shape[0], -1, dtype=np.int64)
+    out[ok] = pack_indices(idx[ok].astype(np.int64))
+    return out
+
+
+def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
+    """Sorted unique keys of every cell within ``radius`` cells (Chebyshev) of ``keys``."""
+    k = np.asarray(keys, dtype=np.int64).reshape(-1)
+    if k.size == 0 or radius <= 0:
+        return np.unique(k)
+    r = np.arange(-radius, radius + 1)
+    offsets = np.stack(np.meshgrid(r, r, r, indexing='ij'), axis=-1).reshape(-1, 3)
+    idx = unpack_keys(k)[:, None, :] + offsets[None, :, :]
+    idx = idx.reshape(-1, 3)
+    idx = idx[np.all(np.abs(idx) < _OFFSET, axis=1)]
+    return np.unique(pack_indices(idx))
+
+
+def contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """(len(keys),) bool: which ``keys`` are in the sorted unique array ``sorted_keys``."""
+    s = np.asarray(sorted_keys, dtype=np.int64).reshape(-1)
+    k = np.asarray(keys, dtype=np.int64).reshape(-1)
+    if s.size == 0:
+        return np.zeros(k.size, dtype=bool)
+    pos = np.minimum(np.searchsorted(s, k), s.size - 1)
+    return s[pos] == k
+
+
 def voxel_keys(points: np.ndarray, cell: float) -> np.ndarray:
     """The occupied cells of a cloud.
 

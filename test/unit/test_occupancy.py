@@ -93,3 +93,16 @@ def test_dice_matrix_matches_pairwise():
     assert M[3, 3] == 0.0
     assert occ.dice_matrix([], preds, 0.1).shape == (0, 5)
     assert occ.dice_matrix(gts, [], 0.1).shape == (4, 0)
+
+
+def test_point_keys_dilate_contains():
+    pts = np.array([[0.05, 0.05, 0.05], [np.nan, 0, 0], [0.15, 0.05, 0.05], [0.01, 0.02, 0.03]])
+    k = occ.point_keys(pts, 0.1)
+    assert k.shape == (4,) and k[1] == -1 and k[0] == k[3] != k[2]
+    assert set(occ.voxel_keys(pts, 0.1)) == {k[0], k[2]}
+    d = occ.dilate_keys(occ.voxel_keys(pts[:1], 0.1), 1)
+    assert d.size == 27
+    assert {tuple(r) for r in occ.unpack_keys(d)} == {(i, j, l) for i in (-1, 0, 1)
+                                                      for j in (-1, 0, 1) for l in (-1, 0, 1)}
+    assert occ.contains(d, k).tolist() == [True, False, True, True]
+    assert occ.contains(np.zeros(0, np.int64), k).tolist() == [False] * 4

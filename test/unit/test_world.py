@@ -60,7 +60,9 @@ def test_bad_config_rejected(key, value):
 
 # ------------------------------------------------------------------------- re-identification
 
-def test_two_partial_views_merge(world):
+@pytest.mark.parametrize('mode', ['incremental', 'full'])
+def test_two_partial_views_merge(mode):
+    world = WorldModel(WorldConfig(merge_mode=mode))
     full = box_surface([2.0, 1.0, 0.4])
     left = full[full[:, 0] < 2.05]
     right = full[full[:, 0] > 1.95]
@@ -74,6 +76,45 @@ def test_two_partial_views_merge(world):
     assert o.points[:, 0].min() < 1.83 and o.points[:, 0].max() > 2.17
     assert np.sort(o.box.extent) == pytest.approx(np.sort([0.4, 0.4, 0.8]), abs=0.06)
     np.testing.assert_allclose(o.centroid, [2.0, 1.0, 0.4], atol=0.05)
+
+
+@pytest.mark.parametrize('mode', ['incremental', 'full'])
+def test_merge_cleans_outliers_of_the_new_view(mode):
+    world = WorldModel(WorldConfig(merge_mode=mode))
+    full = box_surface([0.0, 0.0, 0.4])
+    left, right = full[full[:, 0] < 0.05], full[full[:, 0] > -0.05]
+    stray = np.array([[0.5, 0.0, 0.4], [0.0, 0.45, 1.1], [0.0, 0.0, 1.2]], dtype=np.float32)
+    world.update([obs(left)], stamp=0.0)
+    world.update([obs(np.vstack([right, stray]))], stamp=1.0)
+    pts = world.get(1).points
+    d = np.linalg.norm(pts[:, None, :] - stray[None], axis=2).min(axis=0)
+    assert (d > 0.02).all()                          # isolated points do not enter the map
+    assert pts[:, 0].max() > 0.17                    # the rest of the view does
+
+
+def test_incremental_merge_matches_full_merge():
+    full = box_surface([0.0, 0.0, 0.4], size=(0.6, 0.5, 0.8))
+    views = [full[full[:, 0] < 0.0], full[full[:, 1] > -0.1], full[full[:, 0] > -0.1]]
+    boxes = {}
+    for mode in ('incremental', 'full'):
+        w = WorldModel(WorldConfig(merge_mode=mode))
+        for t, v in enumerate(views):
+            w.update([obs(v)], stamp=float(t))
+        assert len(w) == 1
+        boxes[mode] = w.get(1)
+    a, b = boxes['incremental'], boxes['full']
+    assert occupancy.dice(a.points, b.points, 0.05) > 0.9
+    np.testing.assert_allclose(np.sort(a.box.extent), np.sort(b.box.extent), atol=0.05)
+    np.testing.assert_allclose(a.centroid, b.centroid, atol=0.03)
+
+
+def test_same_view_again_leaves_cloud_unchanged(world):
+    a = box_surface([0.0, 0.0, 0.4])
+    world.update([obs(a)], stamp=0.0)
+    before = world.get(1).points
+    world.update([obs(a[::-1].copy())], stamp=1.0)     # the same points again
+    after = world.get(1)
+    assert after.points is before and after.n_detections == 2
 
 
 def test_same_label_neighbours_stay_apart(world):

@@ -23,6 +23,10 @@ class WorldConfig:
             one with a different label needs twice this (Algorithm 3; thesis: 0.2).
         dice_cell: occupancy-grid cell size for the Dice, metres.
         cleaning: how a merged cloud is voxelized and cleaned (as the mapping node does).
+        merge_mode: ``incremental``: only the part of a new observation farther than one voxel
+            from the object's cloud is voxelized and cleaned (with the stored points around it)
+            and added; ``full``: the whole concatenated cloud is voxelized and cleaned again at every
+            merge (thesis 5.4.1; its cost grows with the object's size).
         confirm_detections: an object is confirmed once seen in at least this many frames ...
         confirm_window: ... within this many seconds; an unconfirmed object whose first
             observation is older than this is removed by clean-up.
@@ -45,6 +49,7 @@ class WorldConfig:
     dice_threshold: float = 0.2
     dice_cell: float = 0.05
     cleaning: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
+    merge_mode: str = 'incremental'
     confirm_detections: int = 3
     confirm_window: float = 10.0
     dynamic_labels: List[str] = dataclasses.field(default_factory=lambda: ['person'])
@@ -77,5 +82,7 @@ class WorldConfig:
         if not (0.0 <= self.dice_threshold <= 0.5):
             raise ValueError('dice_threshold must lie in [0, 0.5] (a different label needs twice '
                              'it), got %r' % self.dice_threshold)
+        if self.merge_mode not in ('incremental', 'full'):
+            raise ValueError("merge_mode must be 'incremental' or 'full', got %r" % self.merge_mode)
         if self.confirm_detections < 1:
             raise ValueError('confirm_detections must be >= 1, got %r' % self.confirm_detections)

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from semantic_mapping import occupancy
-from semantic_mapping.cloud import as_points, clean_cloud, oriented_box
+from semantic_mapping.cloud import as_points, clean_cloud, oriented_box, voxel_downsample
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world.config import WorldConfig
 
@@ -82,6 +82,15 @@ def _valid_box(box: Optional[OrientedBox]) -> bool:
     return (c.shape == (3,) and R.shape == (3, 3) and e.shape == (3,) and np.isfinite(c).all()
             and np.isfinite(R).all() and np.isfinite(e).all() and bool((e > 0).all())
             and abs(np.linalg.det(R) - 1.0) < 1e-3)
+
+
+def _encloses(box: OrientedBox, points: np.ndarray, tol: float = 1e-6) -> bool:
+    """True when every point of (N, 3) ``points`` lies inside ``box`` (so the minimal box of
+    the old points plus these is ``box`` itself)."""
+    if not _valid_box(box):
+        return False
+    local = (np.asarray(points, dtype=np.float64) - box.center) @ np.asarray(box.R)
+    return bool((np.abs(local) <= np.asarray(box.extent) / 2.0 + tol).all())
 
 
 @dataclasses.dataclass
@@ -328,6 +337,53 @@ class WorldModel:
             obj.confirmed = True
         obj.refresh_label()
 
+    def _merged_points(self, obj: MappedObject, views: List[np.ndarray]) -> Optional[np.ndarray]:
+        """The cloud of ``obj`` with ``views`` merged in, or None when it does not change.
+
+        ``merge_mode: full`` (thesis): concatenate, then voxelize and clean all of it.
+        ``incremental``: the stored cloud is clean already, so only the new points farther than
+        one voxel from it (looked for outside the occupancy cells it occupies) are voxelized and
+        cleaned, together with the stored points around them (within
+        ``max(ror_radius, 3 voxels)``) as context, and appended. The stored points
+        stay as they are; the cost depends on what is new, not on the object's size.
+        """
+        c = self.cfg.cleaning
+        if self.cfg.merge_mode == 'full' or c.voxel_size <= 0.0:
+            merged, _ = clean_cloud(np.concatenate([obj.points] + views), c)
+            return merged if merged.shape[0] >= c.min_points else None
+        v, cell = c.voxel_size, self.cfg.dice_cell
+        margin = max(c.ror_radius, 3.0 * v)
+        new = np.concatenate(views)
+        # candidates: new points in occupancy cells the object does not occupy yet
+        cand = new[~occupancy.contains(obj.keys, occupancy.point_keys(new, cell))]
+        if cand.shape[0] == 0:
+            return None
+        # the stored points around them (cells of ``margin`` metres, one ring)
+        around = occupancy.dilate_keys(occupancy.voxel_keys(cand, margin), 1)
+        local = obj.points[occupancy.contains(around, occupancy.point_keys(obj.points, margin))]
+        fresh = cand
+        if local.shape[0]:
+            d, _ = cKDTree(local).query(cand, k=1, distance_upper_bound=v)
+            fresh = cand[~np.isfinite(d)]       # farther than one voxel from the stored cloud
+        if fresh.shape[0] == 0:
+            return None
+        fresh = voxel_downsample(fresh, v)
+        context = local
+        if local.shape[0]:
+            d, _ = cKDTree(fresh).query(local, k=1, distance_upper_bound=margin)
+            context = local[np.isfinite(d)]
+        if fresh.shape[0] + context.shape[0] < c.min_points:
+            return None
+        cleaned, _ = clean_cloud(np.concatenate([fresh, context]),
+                                 dataclasses.replace(c, voxel_size=0.0))
+        added = cleaned
+        if context.shape[0]:                    # the context points are stored points
+            d, _ = cKDTree(context).query(cleaned, k=1)
+            added = cleaned[d > 0.0]
+        if added.shape[0] == 0:
+            return None
+        return np.concatenate([obj.points, added])
+
     def _new_object(self, ob: _Obs) -> MappedObject:
         obj = MappedObject(id=self._next_id, points=ob.points, centroid=ob.centroid,
                            box=OrientedBox.empty(), votes={}, first_seen=ob.stamp,
@@ -381,10 +437,12 @@ class WorldModel:
                     obj.set_points(ob.points, ob.rec.box, self.cfg.dice_cell)
                     result.replaced.append(oid)
                 else:
-                    merged, _ = clean_cloud(np.concatenate([obj.points] + [o.points for o in obs]),
-                                            self.cfg.cleaning)
-                    if merged.shape[0] >= self.cfg.cleaning.min_points:
-                        obj.set_points(merged, None, self.cfg.dice_cell)
+                    merged = self._merged_points(obj, [o.points for o in obs])
+                    if merged is not None:
+                        # a box that still encloses every point stays the minimal one
+                        keep = obj.box if _encloses(obj.box, merged[len(obj.points):]) \
+                            and self.cfg.merge_mode == 'incremental' else None
+                        obj.set_points(merged, keep, self.cfg.dice_cell)
                     result.merged.append(oid)
                 self._observe(obj, obs)
             for i, (ob, oid) in enumerate(zip(prepared, targets)):

@@ -1,0 +1,329 @@
+"""The world node: keeps the object map (:class:`~semantic_mapping.world.WorldModel`) on ROS.
+
+Topics (private names; ``launch/world.launch`` remaps ``~observations`` to ``/objects``):
+
+- in ``~observations`` (``semantic_mapping/ObjectArray``): one message per frame from the
+  mapping node, in ``~frame_id``; processed on a worker thread, newest frame wins (a frame
+  arriving while one is being processed replaces the waiting one; counted as ``dropped``).
+- out ``~objects`` (``ObjectArray``, no clouds) at ``~publish_rate``; ``~markers``
+  (``visualization_msgs/MarkerArray``) and ``~map_cloud`` (``sensor_msgs/PointCloud2`` with
+  ``rgb``, confirmed objects) at the same rate while someone subscribes.
+
+Services: ``~remove_objects``, ``~query_objects``, ``~get_all_objects``, ``~clean_up``,
+``~save_map``, ``~load_map`` (``semantic_mapping/srv``). A bad request (NaN or non-positive
+radius, a path outside ``~map_dir``, a broken map file) is answered with the reason and leaves
+the map unchanged: Query answers with a service error (``rospy.ServiceException``) because its
+response has no message field; Save/Load answer ``success: false`` and a message; Remove lists
+unknown IDs in ``not_found``.
+
+A clean-up thread runs every ``~cleanup_period`` seconds (wall time; the rules compare
+observation stamps), an autosave thread every ``~autosave_period``, and the map is saved to
+``~map_dir`` on shutdown (unless the map there could not be loaded at start-up, so that a
+damaged map is not overwritten).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from typing import Callable, List, Optional, Set, Tuple
+
+import rospy
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import MarkerArray
+
+from semantic_mapping.msg import ObjectArray
+from semantic_mapping.ros import conversions, markers
+from semantic_mapping.ros.diagnostics import StatsPublisher
+from semantic_mapping.srv import (CleanUp, CleanUpResponse, GetAllObjects, GetAllObjectsResponse,
+                                  LoadMap, LoadMapResponse, QueryObjects, QueryObjectsResponse,
+                                  RemoveObjects, RemoveObjectsResponse, SaveMap, SaveMapResponse)
+from semantic_mapping.timing import StageStats
+from semantic_mapping.world import MapFormatError, WorldConfig, WorldModel, read_map, save_map
+
+
+class _Periodic(threading.Thread):
+    """Calls ``fn`` every ``period`` seconds (wall time) until :meth:`stop`."""
+
+    def __init__(self, period: float, fn: Callable[[], None], name: str):
+        super().__init__(name=name, daemon=True)
+        self.period, self.fn = float(period), fn
+        self._stop_event = threading.Event()
+
+    def run(self) -> None:
+        while not self._stop_event.wait(self.period):
+            try:
+                self.fn()
+            except Exception as exc:  # noqa: BLE001 - keep the thread alive, say why
+                rospy.logerr_throttle(10.0, '%s: %s failed: %s' % (rospy.get_name(), self.name,
+                                                                    exc))
+
+    def stop(self) -> None:
+        self._stop_event.set()
+
+
+class WorldNode:
+    """Subscriptions, services, publishers and threads around one :class:`WorldModel`."""
+
+    def __init__(self, cfg: WorldConfig):
+        self.cfg = cfg
+        self.name = rospy.get_name()
+        self.model = WorldModel(cfg)
+        self.stats = StageStats()
+        self.map_dir = os.path.realpath(os.path.expanduser(cfg.map_dir)) if cfg.map_dir else ''
+        self._save_lock = threading.Lock()
+        self._map_dir_writable = True
+        self._pending: Optional[ObjectArray] = None
+        self._pending_cv = threading.Condition()
+        self._running = True
+        self._published_ids: Set[int] = set()
+
+        self.pub_objects = rospy.Publisher('~objects', ObjectArray, queue_size=1)
+        self.pub_markers = rospy.Publisher('~markers', MarkerArray, queue_size=1)
+        self.pub_cloud = rospy.Publisher('~map_cloud', PointCloud2, queue_size=1)
+        self._load_at_start()
+
+        self._worker = threading.Thread(target=self._work, name='world_update', daemon=True)
+        self._worker.start()
+        self.services = [
+            rospy.Service('~remove_objects', RemoveObjects, self._srv_remove),
+            rospy.Service('~query_objects', QueryObjects, self._srv_query),
+            rospy.Service('~get_all_objects', GetAllObjects, self._srv_get_all),
+            rospy.Service('~clean_up', CleanUp, self._srv_clean_up),
+            rospy.Service('~save_map', SaveMap, self._srv_save),
+            rospy.Service('~load_map', LoadMap, self._srv_load),
+        ]
+        self.sub = rospy.Subscriber('~observations', ObjectArray, self._on_objects, queue_size=2,
+                                    buff_size=1 << 24)
+        self._threads: List[_Periodic] = []
+        if cfg.cleanup_period > 0:
+            self._threads.append(_Periodic(cfg.cleanup_period, self._clean_up, 'clean-up'))
+        if cfg.autosave_period > 0 and self.map_dir:
+            self._threads.append(_Periodic(cfg.autosave_period, self._autosave, 'autosave'))
+        for t in self._threads:
+            t.start()
+        self._pub_timer = rospy.Timer(rospy.Duration(1.0 / cfg.publish_rate), self._publish) \
+            if cfg.publish_rate > 0 else None
+        self.diagnostics = StatsPublisher(self.stats, extra=self._extra_stats)
+        rospy.on_shutdown(self.shutdown)
+        rospy.loginfo('%s: %d objects in the map, listening on %s', self.name, len(self.model),
+                      self.sub.resolved_name)
+
+    # ------------------------------------------------------------------------------- input
+    def _on_objects(self, msg: ObjectArray) -> None:
+        with self._pending_cv:
+            if self._pending is not None:
+                self.stats.count('dropped')
+            self._pending = msg
+            self._pending_cv.notify()
+
+    def _work(self) -> None:
+        while True:
+            with self._pending_cv:
+                while self._pending is None and self._running:
+                    self._pending_cv.wait(0.5)
+                if not self._running:
+                    return
+                msg, self._pending = self._pending, None
+            try:
+                self.process(msg)
+            except Exception as exc:  # noqa: BLE001 - the map must survive a bad frame
+                self.stats.count('failed_frames')
+                rospy.logerr_throttle(5.0, '%s: could not process a frame of %d objects: %s'
+                                      % (self.name, len(msg.objects), exc))
+
+    def process(self, msg: ObjectArray) -> None:
+        """Convert one ObjectArray and update the map with it (on the worker thread)."""
+        frame = msg.header.frame_id
+        if frame and frame != self.cfg.frame_id:
+            self.stats.count('wrong_frame')
+            rospy.logerr_throttle(5.0, '%s: objects arrive in frame %r but the map is in %r; set '
+                                  'the mapping node\'s world frame or ~frame_id to the same frame'
+                                  % (self.name, frame, self.cfg.frame_id))
+            return
+        records = []
+        for i, m in enumerate(msg.objects):
+            if m.header.frame_id and m.header.frame_id != self.cfg.frame_id:
+                self.stats.count('wrong_frame')
+                rospy.logerr_throttle(5.0, '%s: object %d (%r) is in frame %r, not %r; skipped'
+                                      % (self.name, i, m.label, m.header.frame_id,
+                                         self.cfg.frame_id))
+                continue
+            try:
+                records.append(conversions.msg_to_object(m))
+            except conversions.ConversionError as exc:
+                self.stats.count('bad_objects')
+                rospy.logerr_throttle(5.0, '%s: object %d (%r) skipped: %s'
+                                      % (self.name, i, m.label, exc))
+        stamp = conversions.stamp_to_sec(msg.header.stamp)
+        t0 = time.perf_counter()
+        result = self.model.update(records, stamp if stamp > 0 else None)
+        dt = time.perf_counter() - t0
+        self.stats.add('update', dt)
+        if records:
+            self.stats.add('update per object', dt / len(records))
+        self.stats.count('frames')
+        self.stats.count('inserted', len(result.inserted))
+        self.stats.count('merged', len(result.merged))
+        self.stats.count('replaced', len(result.replaced))
+        if result.rejected:
+            self.stats.count('rejected', len(result.rejected))
+            rospy.logwarn_throttle(5.0, '%s: %d observation(s) not mapped: %s'
+                                   % (self.name, len(result.rejected),
+                                      '; '.join(result.rejected[:3])))
+
+    # ---------------------------------------------------------------------------- services
+    def _srv_remove(self, req) -> RemoveObjectsResponse:
+        removed, not_found = self.model.remove(req.ids)
+        if removed:
+            rospy.loginfo('%s: removed objects %s on request', self.name, removed)
+        return RemoveObjectsResponse(removed=removed, not_found=not_found)
+
+    def _srv_query(self, req) -> QueryObjectsResponse:
+        c = req.center
+        try:
+            with self.stats.time('query'):
+                found = self.model.query((c.x, c.y, c.z), req.radius, req.label,
+                                         req.confirmed_only)
+        except ValueError as exc:
+            raise rospy.ServiceException('%s; nothing was changed' % exc)
+        return QueryObjectsResponse(objects=[conversions.object_to_msg(o, req.include_clouds)
+                                             for o in found])
+
+    def _srv_get_all(self, req) -> GetAllObjectsResponse:
+        with self.stats.time('get_all'):
+            objs = self.model.get_all(req.confirmed_only)
+        return GetAllObjectsResponse(objects=[conversions.object_to_msg(o, req.include_clouds)
+                                              for o in objs])
+
+    def _clean_up(self) -> List[int]:
+        removed = self.model.clean_up()
+        if removed:
+            self.stats.count('cleaned', len(removed))
+            rospy.logdebug('%s: clean-up removed %s', self.name, removed)
+        return removed
+
+    def _srv_clean_up(self, req) -> CleanUpResponse:
+        return CleanUpResponse(removed=self._clean_up())
+
+    def resolve_map_path(self, path: str) -> Tuple[Optional[str], str]:
+        """(absolute path inside ``~map_dir``, '') or (None, why not)."""
+        if not self.map_dir:
+            return None, ('no ~map_dir is configured; set the world node\'s map_dir parameter '
+                          '(launch arg map_dir) to the directory maps are kept in')
+        try:
+            full = os.path.realpath(os.path.join(self.map_dir, path)) if path else self.map_dir
+            inside = os.path.commonpath([full, self.map_dir]) == self.map_dir
+        except ValueError as exc:
+            return None, 'bad path %r: %s' % (path, exc)
+        if not inside:
+            return None, ('path %r is outside ~map_dir (%s); give a directory inside it '
+                          '(relative paths are relative to it, empty = ~map_dir itself)'
+                          % (path, self.map_dir))
+        return full, ''
+
+    def save(self, path: str = '') -> Tuple[bool, str]:
+        full, why = self.resolve_map_path(path)
+        if full is None:
+            return False, why
+        with self._save_lock:
+            objects = self.model.objects()
+            try:
+                os.makedirs(os.path.dirname(full), exist_ok=True)
+                with self.stats.time('save'):
+                    save_map(full, objects, frame_id=self.cfg.frame_id,
+                             next_id=self.model.next_id)
+            except OSError as exc:
+                return False, ('could not save the map to %s: %s; check that the directory is '
+                               'writable and has space (the previous map there is intact)'
+                               % (full, exc))
+        return True, 'saved %d objects to %s' % (len(objects), full)
+
+    def _srv_save(self, req) -> SaveMapResponse:
+        ok, message = self.save(req.path)
+        (rospy.loginfo if ok else rospy.logwarn)('%s: save_map: %s', self.name, message)
+        return SaveMapResponse(success=ok, message=message)
+
+    def load(self, path: str = '', replace: bool = True) -> Tuple[bool, str]:
+        full, why = self.resolve_map_path(path)
+        if full is None:
+            return False, why
+        try:
+            saved = read_map(full)
+        except MapFormatError as exc:
+            return False, '%s; the current map is unchanged' % exc
+        if saved.frame_id != self.cfg.frame_id:
+            return False, ('the map at %s is in frame %r, this node maps in %r; the current map '
+                           'is unchanged' % (full, saved.frame_id, self.cfg.frame_id))
+        ids = self.model.load(saved.objects, replace=replace, next_id=saved.next_id)
+        return True, '%s %d objects from %s' % ('loaded' if replace else 'added', len(ids), full)
+
+    def _srv_load(self, req) -> LoadMapResponse:
+        ok, message = self.load(req.path, req.replace)
+        (rospy.loginfo if ok else rospy.logwarn)('%s: load_map: %s', self.name, message)
+        return LoadMapResponse(success=ok, message=message, n_objects=len(self.model))
+
+    def _load_at_start(self) -> None:
+        if not self.map_dir:
+            return
+        if not os.path.exists(os.path.join(self.map_dir, 'objects.json')):
+            rospy.loginfo('%s: no map in %s yet; starting empty', self.name, self.map_dir)
+            return
+        ok, message = self.load('', replace=True)
+        if ok:
+            rospy.loginfo('%s: %s', self.name, message)
+        else:
+            self._map_dir_writable = False
+            rospy.logerr('%s: %s. Starting with an empty map; the map in ~map_dir will not be '
+                         'overwritten automatically (save explicitly with ~save_map).'
+                         % (self.name, message))
+
+    def _autosave(self) -> None:
+        if self._map_dir_writable:
+            ok, message = self.save('')
+            if not ok:
+                rospy.logerr_throttle(30.0, '%s: autosave: %s' % (self.name, message))
+
+    # --------------------------------------------------------------------------- publishing
+    def _publish(self, event=None) -> None:
+        want_objects = self.pub_objects.get_num_connections() > 0
+        want_markers = self.pub_markers.get_num_connections() > 0
+        want_cloud = self.pub_cloud.get_num_connections() > 0
+        if not (want_objects or want_markers or want_cloud):
+            return
+        objs = self.model.get_all()
+        header = conversions.make_header(rospy.get_time(), self.cfg.frame_id)
+        try:
+            if want_objects:
+                self.pub_objects.publish(ObjectArray(
+                    header=header, objects=[conversions.object_to_msg(o, False) for o in objs]))
+            if want_markers:
+                ids = {o.id for o in objs}
+                self.pub_markers.publish(markers.marker_array(
+                    objs, sorted(self._published_ids - ids), header, self.cfg.marker_text_size))
+                self._published_ids = ids
+            if want_cloud:
+                points, rgb = markers.coloured_points(objs, confirmed_only=True)
+                self.pub_cloud.publish(conversions.points_to_cloud(points, header, rgb))
+        except rospy.ROSException:
+            pass  # shutting down
+
+    def _extra_stats(self):
+        return {'objects': len(self.model), 'memory kB': self.model.memory_bytes() // 1024}
+
+    # ----------------------------------------------------------------------------- shutdown
+    def shutdown(self) -> None:
+        if not self._running:
+            return
+        with self._pending_cv:
+            self._running = False
+            self._pending_cv.notify()
+        for t in self._threads:
+            t.stop()
+        if self._pub_timer is not None:
+            self._pub_timer.shutdown()
+        self.diagnostics.shutdown()
+        if self.cfg.save_on_shutdown and self.map_dir and self._map_dir_writable:
+            ok, message = self.save('')
+            print('%s: on shutdown: %s' % (self.name, message))

@@ -1,0 +1,217 @@
+#!/usr/bin/env python3
+"""rostest: the world node on a real master maps streamed ObjectArrays, answers every service
+through ``rosservice call``, publishes its outputs, and a saved map reloads identically in a new
+node (over ~load_map, and at start-up from ~map_dir)."""
+
+import os
+import signal
+import subprocess
+import time
+import unittest
+
+import numpy as np
+import rospy
+import rostest
+import yaml
+from sensor_msgs.msg import PointCloud2
+from visualization_msgs.msg import Marker, MarkerArray
+
+from semantic_mapping.msg import ObjectArray
+from semantic_mapping.ros import conversions
+from semantic_mapping.srv import GetAllObjects, LoadMap
+from semantic_mapping.types import ObjectRecord, OrientedBox
+
+
+def box_surface(center, size, step=0.03, seed=0):
+    size = np.asarray(size, dtype=np.float64)
+    lin = [np.linspace(-s / 2, s / 2, int(round(s / step)) + 1) for s in size]
+    faces = []
+    for ax in range(3):
+        u, v = [i for i in range(3) if i != ax]
+        gu, gv = np.meshgrid(lin[u], lin[v], indexing='ij')
+        for sign in (-0.5, 0.5):
+            f = np.zeros((gu.size, 3))
+            f[:, u], f[:, v], f[:, ax] = gu.ravel(), gv.ravel(), sign * size[ax]
+            faces.append(f)
+    pts = np.unique(np.round(np.vstack(faces), 6), axis=0)
+    pts += np.random.default_rng(seed).normal(0, 0.002, pts.shape)
+    return (pts + np.asarray(center)).astype(np.float32)
+
+
+def record(points, label, class_id, score, stamp):
+    return ObjectRecord(label=label, class_id=class_id, score=score, points=points,
+                        centroid=points.mean(axis=0).astype(np.float64), box=OrientedBox.empty(),
+                        frame_id='map', stamp=stamp)
+
+
+def rosservice(*args, check=True):
+    out = subprocess.run(['rosservice', 'call'] + list(args), stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, timeout=60)
+    text = out.stdout.decode('utf-8', 'replace')
+    if check and out.returncode != 0:
+        raise AssertionError('rosservice call %s failed (%d): %s' % (args, out.returncode, text))
+    return out.returncode, text
+
+
+def parsed(text):
+    return yaml.safe_load(text)
+
+
+class WorldNodeTest(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.map_dir = rospy.get_param('~map_dir')
+        cls.pub = rospy.Publisher('/objects', ObjectArray, queue_size=10)
+        for name in ('/world/get_all_objects', '/world/load_map', '/world_reload/load_map'):
+            rospy.wait_for_service(name, timeout=60)
+        deadline = time.monotonic() + 30
+        while cls.pub.get_num_connections() == 0 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        cls.get_all = rospy.ServiceProxy('/world/get_all_objects', GetAllObjects)
+        chair = box_surface([1.0, 0.0, 0.4], (0.4, 0.4, 0.8))
+        table = box_surface([3.0, 1.0, 0.4], (1.0, 0.6, 0.8), seed=1)
+        # three frames: each sees part of the chair and the whole table
+        for i, stamp in enumerate((1.0, 1.5, 2.0)):
+            part = chair[chair[:, 0] < 1.05] if i % 2 == 0 else chair[chair[:, 0] > 0.95]
+            msg = ObjectArray()
+            msg.header = conversions.make_header(stamp, 'map')
+            msg.objects = [conversions.object_to_msg(record(part, 'chair', 56, 0.8, stamp)),
+                           conversions.object_to_msg(record(table, 'dining table', 60, 0.6,
+                                                            stamp))]
+            cls.pub.publish(msg)
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                objs = cls.get_all(False, False).objects
+                if len(objs) == 2 and all(o.n_detections == i + 1 for o in objs):
+                    break
+                time.sleep(0.05)
+
+    def _objects(self, node='/world', clouds=True):
+        return rospy.ServiceProxy(node + '/get_all_objects', GetAllObjects)(False, clouds).objects
+
+    def _assert_same(self, a_list, b_list):
+        self.assertEqual([o.id for o in a_list], [o.id for o in b_list])
+        for a, b in zip(a_list, b_list):
+            self.assertEqual((a.label, a.class_id, a.n_detections, a.confirmed, a.dynamic),
+                             (b.label, b.class_id, b.n_detections, b.confirmed, b.dynamic))
+            self.assertAlmostEqual(a.score, b.score, places=6)
+            self.assertEqual(a.centroid, b.centroid)
+            self.assertEqual(a.box_pose, b.box_pose)
+            self.assertEqual(a.box_size, b.box_size)
+            self.assertEqual(a.first_seen, b.first_seen)
+            self.assertEqual(a.last_seen, b.last_seen)
+            np.testing.assert_array_equal(conversions.cloud_to_points(a.cloud),
+                                          conversions.cloud_to_points(b.cloud))
+
+    def test_1_frames_are_mapped_and_merged(self):
+        objs = self._objects()
+        self.assertEqual(len(objs), 2, [o.label for o in objs])
+        chair = [o for o in objs if o.label == 'chair'][0]
+        self.assertEqual(chair.n_detections, 3)
+        self.assertTrue(chair.confirmed)
+        pts = conversions.cloud_to_points(chair.cloud)
+        self.assertLess(pts[:, 0].min(), 0.83)    # both halves merged
+        self.assertGreater(pts[:, 0].max(), 1.17)
+        self.assertEqual(chair.header.frame_id, 'map')
+
+    def test_2_services_via_rosservice(self):
+        _, text = rosservice('/world/get_all_objects', '{confirmed_only: true, include_clouds: false}')
+        got = parsed(text)['objects']
+        self.assertEqual(sorted(o['label'] for o in got), ['chair', 'dining table'])
+
+        _, text = rosservice('/world/query_objects', '{center: {x: 1.0, y: 0.0, z: 0.4}, '
+                             'radius: 5.0, label: "", confirmed_only: false, include_clouds: false}')
+        self.assertEqual([o['label'] for o in parsed(text)['objects']], ['chair', 'dining table'])
+        _, text = rosservice('/world/query_objects', '{center: {x: 1.0, y: 0.0, z: 0.4}, '
+                             'radius: 5.0, label: "dining table", confirmed_only: false, '
+                             'include_clouds: false}')
+        self.assertEqual([o['label'] for o in parsed(text)['objects']], ['dining table'])
+
+        for radius in ('.nan', '-1.0'):
+            rc, text = rosservice('/world/query_objects', '{center: {x: 0, y: 0, z: 0}, radius: %s}'
+                                  % radius, check=False)
+            self.assertNotEqual(rc, 0)
+            self.assertIn('radius must be a positive number', text)
+
+        _, text = rosservice('/world/remove_objects', '{ids: [999]}')
+        self.assertEqual(parsed(text)['not_found'], [999])
+        self.assertEqual(parsed(text)['removed'], [])
+
+        _, text = rosservice('/world/clean_up', '{}')
+        self.assertEqual(parsed(text)['removed'], [])
+
+        _, text = rosservice('/world/save_map', '{path: "../outside"}')
+        res = parsed(text)
+        self.assertFalse(res['success'])
+        self.assertIn('outside ~map_dir', res['message'])
+
+        _, text = rosservice('/world/load_map', '{path: "does_not_exist", replace: true}')
+        res = parsed(text)
+        self.assertFalse(res['success'])
+        self.assertIn('no map at', res['message'])
+        self.assertEqual(res['n_objects'], 2)
+
+        _, text = rosservice('/world/save_map', '{path: "via_rosservice"}')
+        self.assertTrue(parsed(text)['success'], text)
+        self.assertTrue(os.path.isfile(os.path.join(self.map_dir, 'via_rosservice', 'objects.json')))
+        _, text = rosservice('/world/load_map', '{path: "via_rosservice", replace: true}')
+        res = parsed(text)
+        self.assertTrue(res['success'], text)
+        self.assertEqual(res['n_objects'], 2)
+        self.assertEqual(len(self._objects()), 2)   # bad requests changed nothing
+
+    def test_3_outputs_published(self):
+        arrays = rospy.wait_for_message('/world/objects', ObjectArray, timeout=10)
+        self.assertEqual(len(arrays.objects), 2)
+        self.assertEqual(len(arrays.objects[0].cloud.data), 0)   # no clouds at the rate
+        ma = rospy.wait_for_message('/world/markers', MarkerArray, timeout=10)
+        boxes = [m for m in ma.markers if m.type == Marker.LINE_LIST]
+        texts = sorted(m.text for m in ma.markers if m.type == Marker.TEXT_VIEW_FACING)
+        self.assertEqual(len(boxes), 2)
+        self.assertEqual(len(boxes[0].points), 24)
+        self.assertTrue(texts[0].startswith('chair #'), texts)
+        self.assertRegex(texts[0], r'^chair #\d+ 0\.80$')
+        cloud = rospy.wait_for_message('/world/map_cloud', PointCloud2, timeout=10)
+        self.assertIn('rgb', [f.name for f in cloud.fields])
+        total = sum(len(conversions.cloud_to_points(o.cloud)) for o in self._objects())
+        self.assertEqual(cloud.width, total)
+
+    def test_4_saved_map_reloads_in_new_nodes(self):
+        before = self._objects()
+        _, text = rosservice('/world/save_map', '{path: "reload"}')
+        self.assertTrue(parsed(text)['success'], text)
+        # a fresh node loads it over its service
+        res = rospy.ServiceProxy('/world_reload/load_map', LoadMap)('reload', True)
+        self.assertTrue(res.success, res.message)
+        self._assert_same(before, self._objects('/world_reload'))
+        # a node started on a map_dir with a saved map loads it at start-up
+        _, text = rosservice('/world/save_map', '{path: "restart"}')
+        self.assertTrue(parsed(text)['success'], text)
+        proc = subprocess.Popen(
+            ['rosrun', 'semantic_mapping', 'world_node', '__name:=world_restart',
+             '_map_dir:=%s' % os.path.join(self.map_dir, 'restart'), '_save_on_shutdown:=false',
+             '~observations:=/world_restart_unused'], start_new_session=True)
+        try:
+            rospy.wait_for_service('/world_restart/get_all_objects', timeout=60)
+            self._assert_same(before, self._objects('/world_restart'))
+        finally:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(20)
+
+    def test_5_remove_deletes_markers(self):
+        objs = self._objects(clouds=False)
+        table = [o for o in objs if o.label == 'dining table'][0]
+        _, text = rosservice('/world/remove_objects', '{ids: [%d, %d]}' % (table.id, table.id))
+        self.assertEqual(parsed(text)['removed'], [table.id])
+        deadline = time.monotonic() + 10
+        deleted = False
+        while time.monotonic() < deadline and not deleted:
+            ma = rospy.wait_for_message('/world/markers', MarkerArray, timeout=10)
+            deleted = any(m.action == Marker.DELETE and m.id == table.id for m in ma.markers)
+        self.assertTrue(deleted)
+        self.assertEqual([o.label for o in self._objects(clouds=False)], ['chair'])
+
+
+if __name__ == '__main__':
+    rospy.init_node('test_world_node', anonymous=True)
+    rostest.rosrun('semantic_mapping', 'world_node', WorldNodeTest)
