@@ -20,7 +20,7 @@ Open3D parallelizes its neighbour searches with OpenMP. On a small, shared CPU (
 from __future__ import annotations
 
 import dataclasses
-from typing import Dict, Tuple
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 import open3d as o3d
@@ -164,6 +164,8 @@ def radius_outlier_removal(points: np.ndarray, nb_points: int, radius: float) ->
 def clean_cloud(points: np.ndarray, cfg: CloudFilterConfig) -> Tuple[np.ndarray, Dict[str, int]]:
     """Voxel downsampling, then statistical, then radius outlier removal (thesis 4.1.3, 4.2).
 
+    The same as :func:`voxel_downsample`, :func:`statistical_outlier_removal` and
+    :func:`radius_outlier_removal` in turn, with one Open3D cloud passed between the stages.
     Stages stop early once fewer than ``cfg.min_points`` points are left; the caller drops
     such an object (``points.shape[0] < cfg.min_points``).
 
@@ -176,19 +178,29 @@ def clean_cloud(points: np.ndarray, cfg: CloudFilterConfig) -> Tuple[np.ndarray,
         stage, keys :data:`STAGES` (``input`` rows given, ``finite`` after dropping NaN/inf
         rows, ``voxel``, ``sor``, ``ror``; a skipped stage repeats the previous count).
     """
-    counts: Dict[str, int] = {'input': int(np.asarray(points).reshape(-1, 3).shape[0])
-                              if np.asarray(points).size else 0}
-    pts = as_points(points)
-    counts['finite'] = int(pts.shape[0])
-    stages = (('voxel', lambda p: voxel_downsample(p, cfg.voxel_size)),
-              ('sor', lambda p: statistical_outlier_removal(p, cfg.sor_nb_neighbors,
-                                                            cfg.sor_std_ratio)),
-              ('ror', lambda p: radius_outlier_removal(p, cfg.ror_nb_points, cfg.ror_radius)))
-    for name, fn in stages:
-        if pts.shape[0] >= cfg.min_points:
-            pts = fn(pts)
-        counts[name] = int(pts.shape[0])
-    return pts, counts
+    raw = np.asarray(points)
+    counts: Dict[str, int] = {'input': int(raw.shape[0]) if raw.size else 0}
+    pts = as_points(raw)
+    n = int(pts.shape[0])
+    counts['finite'] = n
+    pcd: Optional[o3d.geometry.PointCloud] = None
+    if n >= cfg.min_points and cfg.voxel_size > 0.0 and n > 1:
+        pcd = _to_o3d(pts).voxel_down_sample(float(cfg.voxel_size))
+        n = len(pcd.points)
+    counts['voxel'] = n
+    if n >= cfg.min_points and cfg.sor_nb_neighbors > 0 and n >= 3:
+        pcd = pcd if pcd is not None else _to_o3d(pts)
+        k = int(min(cfg.sor_nb_neighbors, n - 1))
+        pcd, _ = pcd.remove_statistical_outlier(nb_neighbors=k, std_ratio=float(cfg.sor_std_ratio))
+        n = len(pcd.points)
+    counts['sor'] = n
+    if n >= cfg.min_points and cfg.ror_nb_points > 0 and cfg.ror_radius > 0.0 and n > 0:
+        pcd = pcd if pcd is not None else _to_o3d(pts)
+        pcd, _ = pcd.remove_radius_outlier(nb_points=int(cfg.ror_nb_points),
+                                           radius=float(cfg.ror_radius))
+        n = len(pcd.points)
+    counts['ror'] = n
+    return (_from_o3d(pcd) if pcd is not None else pts), counts
 
 
 def _right_handed(R: np.ndarray) -> np.ndarray:

@@ -1,0 +1,152 @@
+"""Mapping benchmark: time from a received DetectionArray to the serialized ObjectArray, tf2
+lookup included, for a 640x480 frame with 5 detections of realistic size; points per object
+after each stage.
+
+The frame is the real redkitchen frame 0 (Kinect depth, 16UC1 mm) from the shared data, with
+five hand-drawn instance masks: the dining table, the mug on it, a magazine, the chair behind
+and the chair in front (from ~2 k to ~38 k mask pixels each). Without the shared data a
+synthetic frame with the same masks on planes at 1.5-2.5 m is used. ``T_world_camera`` comes
+from a real tf2 buffer holding the frame's pose as a dynamic transform at 30 Hz around the
+image stamp (so the lookup interpolates). Timed: ``MappingProcessor.process`` (decode the
+message, tf2 lookup, erode, project, voxel, SOR, ROR, box, ObjectArray) plus serializing the
+ObjectArray, which ``rospy.Publisher.publish`` does in the worker thread. Wall time and process
+CPU time are both recorded (the machine's 1-minute load average too): on a shared machine the
+wall time includes waiting for a core.
+
+Run: ``scripts/rosenv.sh .venv/bin/python bench/bench_mapping.py`` (``OMP_NUM_THREADS=1`` as
+the node's launch file sets).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import sys
+import time
+
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import rospy  # noqa: E402
+import tf2_ros  # noqa: E402
+from geometry_msgs.msg import TransformStamped  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+from bench.common import measure, record, write_results  # noqa: E402
+from semantic_mapping.geometry import CameraIntrinsics  # noqa: E402
+from semantic_mapping.mapping import MappingConfig  # noqa: E402
+from semantic_mapping.ros.conversions import frame_to_msg, matrix_to_transform  # noqa: E402
+from semantic_mapping.ros.mapping_node import MappingProcessor  # noqa: E402
+from semantic_mapping.types import DetectionFrame, Instance  # noqa: E402
+
+SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED', os.path.join(ROOT, '..', 'shared'))
+INTR = CameraIntrinsics(fx=585.0, fy=585.0, cx=320.0, cy=240.0, width=640, height=480)
+CAMERA = 'camera_color_optical_frame'
+STAMP = 1000.0
+# (label, class id, polygon in pixels) on redkitchen frame 0
+OBJECTS = [
+    ('dining table', 60, [(300, 200), (520, 215), (610, 300), (450, 355), (250, 275)]),
+    ('cup', 41, [(362, 165), (398, 165), (400, 196), (364, 198)]),
+    ('book', 73, [(497, 255), (565, 268), (600, 340), (520, 338)]),
+    ('chair', 56, [(178, 130), (298, 128), (296, 300), (182, 330)]),
+    ('chair', 56, [(330, 378), (545, 400), (540, 479), (350, 479)]),
+]
+STAGES = ('mask', 'eroded', 'projected', 'voxel', 'sor', 'ror')
+
+
+def scene():
+    """(depth uint16 mm, T_world_camera, instances, source name)."""
+    base = os.path.join(SHARED, 'data', 'redkitchen')
+    path = os.path.join(base, 'frame-000000.depth.png')
+    if os.path.exists(path):
+        depth = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        T = np.loadtxt(os.path.join(base, 'frame-000000.pose.txt'))
+        source = 'redkitchen frame 0'
+    else:
+        rng = np.random.default_rng(0)
+        v = np.arange(480, dtype=np.float64)[:, None]
+        depth = np.broadcast_to(1500 + 2.0 * v, (480, 640)) + rng.normal(0, 5, (480, 640))
+        depth = depth.astype(np.uint16)
+        T = np.eye(4)
+        source = 'synthetic planes'
+    instances = []
+    for i, (label, cls, poly) in enumerate(OBJECTS):
+        full = np.zeros((480, 640), np.uint8)
+        cv2.fillPoly(full, [np.array(poly, np.int32)], 1)
+        ys, xs = np.nonzero(full)
+        x, y = int(xs.min()), int(ys.min())
+        w, h = int(xs.max()) - x + 1, int(ys.max()) - y + 1
+        instances.append(Instance(class_id=cls, label=label, score=0.8, box=(x, y, w, h),
+                                  mask=full[y:y + h, x:x + w].astype(bool), track_id=i + 1))
+    return depth, T, instances, source
+
+
+def tf_buffer(T):
+    buf = tf2_ros.Buffer(cache_time=rospy.Duration(10.0), debug=False)
+    for k in range(-30, 31):  # 30 Hz for +-1 s around the image stamp
+        t = TransformStamped()
+        t.header.frame_id = 'map'
+        t.header.stamp = rospy.Time.from_sec(STAMP + k / 30.0 + 0.004)
+        t.child_frame_id = CAMERA
+        t.transform = matrix_to_transform(T)
+        buf.set_transform(t, 'bench')
+    return buf
+
+
+def main() -> None:
+    depth, T, instances, source = scene()
+    msg = frame_to_msg(DetectionFrame(STAMP, CAMERA, instances, depth, INTR))
+    buf = tf_buffer(T)
+    base = MappingConfig(tf_timeout=0.0)
+    variants = [
+        ('default', base),
+        ('box_pca', dataclasses.replace(base, box='pca')),
+        ('pixel_stride_2', dataclasses.replace(base, pixel_stride=2)),
+        ('pixel_stride_2_box_pca', dataclasses.replace(base, pixel_stride=2, box='pca')),
+    ]
+    records = []
+    for name, cfg in variants:
+        proc = MappingProcessor(cfg, buf)
+        last = {}
+
+        def run():
+            out, result = proc.process(msg)
+            out.serialize(io.BytesIO())
+            last['out'], last['result'] = out, result
+
+        cpu = []
+
+        def timed_run():
+            c0 = time.process_time()
+            run()
+            cpu.append(time.process_time() - c0)
+
+        samples = measure(timed_run, repeat=60, warmup=5)
+        cpu = cpu[5:]
+        n_obj = len(last['out'].objects)
+        params = {'config': name, 'source': source, 'detections': len(instances),
+                  'objects_out': n_obj, 'omp_threads': os.environ.get('OMP_NUM_THREADS'),
+                  'pixel_stride': cfg.pixel_stride, 'box': cfg.box,
+                  'voxel_size': cfg.cloud.voxel_size}
+        records.append(record('frame_callback_%s' % name, 'ms', samples * 1e3, **params))
+        records.append(record('frame_callback_cpu_%s' % name, 'ms', np.asarray(cpu) * 1e3,
+                              note='process CPU time: less sensitive to other load', **params))
+        for stage, s in proc.stats.summary().items():
+            records.append(record('stage_%s_%s' % (stage, name), 'ms', [s['median_ms']],
+                                  note='median of the stage over the run', config=name))
+        if name in ('default', 'pixel_stride_2'):
+            for i, r in enumerate(last['result'].instances):
+                label = '%d_%s' % (i, instances[i].label.replace(' ', '_'))
+                for stage in STAGES:
+                    records.append(record('points_%s_%s_%s' % (name, label, stage), 'points',
+                                          [r.counts.get(stage, 0)], config=name))
+    records.append(record('load_average_1min', 'load', [os.getloadavg()[0]],
+                          note='other processes on the machine while measuring'))
+    write_results('bench_mapping', records)
+
+
+if __name__ == '__main__':
+    main()
