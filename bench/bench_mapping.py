@@ -101,11 +101,11 @@ def main() -> None:
     msg = frame_to_msg(DetectionFrame(STAMP, CAMERA, instances, depth, INTR))
     buf = tf_buffer(T)
     base = MappingConfig(tf_timeout=0.0)
-    variants = [
+    variants = [  # config/mapping.yaml: pixel_stride 2, box minimal
         ('default', base),
         ('box_pca', dataclasses.replace(base, box='pca')),
-        ('pixel_stride_2', dataclasses.replace(base, pixel_stride=2)),
-        ('pixel_stride_2_box_pca', dataclasses.replace(base, pixel_stride=2, box='pca')),
+        ('pixel_stride_1', dataclasses.replace(base, pixel_stride=1)),
+        ('pixel_stride_1_box_pca', dataclasses.replace(base, pixel_stride=1, box='pca')),
     ]
     records = []
     for name, cfg in variants:
@@ -131,13 +131,15 @@ def main() -> None:
                   'objects_out': n_obj, 'omp_threads': os.environ.get('OMP_NUM_THREADS'),
                   'pixel_stride': cfg.pixel_stride, 'box': cfg.box,
                   'voxel_size': cfg.cloud.voxel_size}
+        params['min_ms'] = float(samples.min() * 1e3)
+        params['p10_ms'] = float(np.percentile(samples, 10) * 1e3)
         records.append(record('frame_callback_%s' % name, 'ms', samples * 1e3, **params))
         records.append(record('frame_callback_cpu_%s' % name, 'ms', np.asarray(cpu) * 1e3,
                               note='process CPU time: less sensitive to other load', **params))
         for stage, s in proc.stats.summary().items():
             records.append(record('stage_%s_%s' % (stage, name), 'ms', [s['median_ms']],
                                   note='median of the stage over the run', config=name))
-        if name in ('default', 'pixel_stride_2'):
+        if name in ('default', 'pixel_stride_1'):
             for i, r in enumerate(last['result'].instances):
                 label = '%d_%s' % (i, instances[i].label.replace(' ', '_'))
                 for stage in STAGES:

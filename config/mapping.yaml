@@ -8,7 +8,7 @@ min_depth: 0.1            # valid depth range; 0, NaN, inf and depth outside it 
 max_depth: 6.0
 erosion_kernel: 5         # square kernel side (pixels) eroding each mask against depth bleeding; 0/1 = off
 erosion_iterations: 1     # 0 = off
-pixel_stride: 1           # back-project every n-th pixel per direction (2 quarters the work)
+pixel_stride: 2           # back-project every n-th pixel per direction (1 = all; 2 quarters the work)
 min_score: 0.0            # skip detections scored below this
 box: minimal              # minimal (Open3D minimal oriented box) | pca | none
 cloud:                    # per-object cleaning (semantic_mapping.cloud.CloudFilterConfig)

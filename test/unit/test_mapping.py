@@ -23,6 +23,7 @@ def raw_cfg(**kw):
     off = CloudFilterConfig(voxel_size=0.0, sor_nb_neighbors=0, ror_nb_points=0, min_points=1)
     kw.setdefault('cloud', off)
     kw.setdefault('erosion_kernel', 0)
+    kw.setdefault('pixel_stride', 1)
     return MappingConfig(**kw)
 
 

@@ -53,7 +53,7 @@ def message(instances, depth=None, stamp=100.25, frame_id=CAM, intr=INTR):
 
 def raw_cfg(**kw):
     off = CloudFilterConfig(voxel_size=0.0, sor_nb_neighbors=0, ror_nb_points=0, min_points=1)
-    return MappingConfig(cloud=off, erosion_kernel=0, tf_timeout=0.0, **kw)
+    return MappingConfig(cloud=off, erosion_kernel=0, tf_timeout=0.0, pixel_stride=1, **kw)
 
 
 def test_world_coordinates_match_the_tf2_transform():

@@ -25,9 +25,10 @@ class MappingConfig:
         erosion_kernel: side of the square erosion kernel in pixels (thesis 4.2.3, depth
             bleeding); 0 or 1 turns erosion off.
         erosion_iterations: times the erosion is applied; 0 turns it off.
-        pixel_stride: back-project every n-th pixel in each direction (1 = every pixel). At
-            0.03 m voxels and 1-3 m depth a voxel spans 10-30 pixels, so 2 changes the voxel
-            centroids by millimetres and quarters the work.
+        pixel_stride: back-project every n-th pixel in each direction (1 = every pixel, as
+            the thesis). A 0.03 m voxel spans 6-17 pixels at 1-3 m (fx ~ 585), so 2 leaves
+            the voxels and their centroids nearly unchanged (a few % fewer voxels, those that
+            only 1-3 boundary pixels reached) and quarters projection and voxelization work.
         min_score: detections with a lower score are skipped (counted).
         box: oriented box of each object: ``minimal`` (Open3D's minimal oriented box, thesis
             4.4), ``pca`` (principal axes, cheaper) or ``none`` (empty box; the world node
@@ -47,7 +48,7 @@ class MappingConfig:
     max_depth: float = 6.0
     erosion_kernel: int = 5
     erosion_iterations: int = 1
-    pixel_stride: int = 1
+    pixel_stride: int = 2
     min_score: float = 0.0
     box: str = 'minimal'
     cloud: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
