@@ -63,8 +63,8 @@ FRONT = [(0, -1), (2, 1), (1, -1)]      # a view from -x, -y, above
 BACK = [(0, 1), (2, 1), (1, -1)]        # another side: shares the top and -y faces
 
 
-def build(n, rng):
-    world = WorldModel(WorldConfig())
+def build(n, rng, merge_mode='incremental'):
+    world = WorldModel(WorldConfig(merge_mode=merge_mode))
     for start in range(0, n, FRAME):
         world.update([observation(i, rng, FRONT) for i in range(start, min(n, start + FRAME))],
                      stamp=float(start))
@@ -112,6 +112,17 @@ def main():
         t = measure(insert_frame, repeat=30, warmup=3, setup=undo)
         records.append(record('update per object, insert', 'ms', t * 1e3 / FRAME, stored=n))
         pool[n] = world
+
+    # the thesis' merge (re-clean the whole concatenated cloud) for comparison
+    world = build(1000, rng, merge_mode='full')
+    for kind, sides in (('same side', FRONT), ('new side', BACK)):
+        frames = [[observation(int(i), rng, sides) for i in rng.choice(1000, FRAME, replace=False)]
+                  for _ in range(15)]
+        it3 = iter(range(10 ** 9))
+        t = measure(lambda: world.update(frames[next(it3) % len(frames)], stamp=3e4),
+                    repeat=15, warmup=0)
+        records.append(record('update per object, merge %s, merge_mode full' % kind, 'ms',
+                              t * 1e3 / FRAME, stored=1000))
 
     world = pool[1000]
     extent = 40 * SPACING

@@ -26,4 +26,7 @@
   <include if="$(arg detection)" file="$(find semantic_mapping)/launch/detection.launch" pass_all_args="true"/>
   <arg name="mapping" default="true" doc="start the mapping node (masks + depth -> world-frame object clouds, /detection_results -> /objects)"/>
   <include if="$(arg mapping)" file="$(find semantic_mapping)/launch/mapping.launch" pass_all_args="true"/>
+  <arg name="world" default="true" doc="start the world node (object map: re-identification, merging, services, /objects -> /world/*)"/>
+  <arg name="map_dir" default="" doc="world node: directory for saved maps, loaded at start-up and saved on shutdown; empty = world.yaml's"/>
+  <include if="$(arg world)" file="$(find semantic_mapping)/launch/world.launch" pass_all_args="true"/>
 </launch>

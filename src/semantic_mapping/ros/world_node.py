@@ -326,4 +326,4 @@ class WorldNode:
         self.diagnostics.shutdown()
         if self.cfg.save_on_shutdown and self.map_dir and self._map_dir_writable:
             ok, message = self.save('')
-            print('%s: on shutdown: %s' % (self.name, message))
+            (rospy.loginfo if ok else rospy.logerr)('%s: on shutdown: %s', self.name, message)
