@@ -4,6 +4,7 @@ replays a simulated or recorded session like the robot's camera."""
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import hashlib
 import json
@@ -139,9 +140,14 @@ def record_frames(source, out: str, n_frames: int, topics: Optional[BagTopics] =
                   label: str = 'bag') -> FrameBagWriter:
     """Write frames 0..n_frames-1 of ``source`` (a FrameSource) into the bag ``out``."""
     progress = Progress(n_frames, label)
-    with FrameBagWriter(out, source.static_transforms(), topics, compression) as w:
+    # the next frame is produced on a worker thread while this one is serialized and written
+    # (frames are independent of each other, so the result does not depend on the overlap)
+    with FrameBagWriter(out, source.static_transforms(), topics, compression) as w, \
+            concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:
+        pending = pool.submit(source.frame, 0) if n_frames > 0 else None
         for i in range(n_frames):
-            f = source.frame(i)
+            f = pending.result()
+            pending = pool.submit(source.frame, i + 1) if i + 1 < n_frames else None
             w.write(f)
             if on_frame is not None:
                 on_frame(f)

@@ -58,12 +58,17 @@ class GroundTruthAccumulator:
         world = pts @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
         cells = np.floor(world / self.voxel).astype(np.int64) + (1 << 20)
         keys = (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
-        keys = np.concatenate([self._keys, keys])
-        allp = np.concatenate([self._pts, world])
-        rgb = np.concatenate([self._rgb, exact.rgb.reshape(-1, 3)[flat]])
-        inst = np.concatenate([self._inst, exact.instance.reshape(-1)[flat]])
         keys, first = np.unique(keys, return_index=True)
-        self._keys, self._pts, self._rgb, self._inst = keys, allp[first], rgb[first], inst[first]
+        # keep the first point seen in each cell: insert only cells not stored yet (sorted merge)
+        pos = np.searchsorted(self._keys, keys)
+        known = np.zeros(keys.shape, dtype=bool)
+        if self._keys.size:
+            known = self._keys[np.minimum(pos, self._keys.size - 1)] == keys
+        new, at = first[~known], pos[~known]
+        self._keys = np.insert(self._keys, at, keys[~known])
+        self._pts = np.insert(self._pts, at, world[new], axis=0)
+        self._rgb = np.insert(self._rgb, at, exact.rgb.reshape(-1, 3)[flat[new]], axis=0)
+        self._inst = np.insert(self._inst, at, exact.instance.reshape(-1)[flat[new]])
         self.frames += 1
 
     @property

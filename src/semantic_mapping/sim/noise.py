@@ -80,11 +80,11 @@ def apply_depth_noise(z: np.ndarray, cos_incidence: np.ndarray, p: NoiseParams,
         zmin = ndimage.minimum_filter(np.where(valid, out, np.float32(np.inf)), size=3)
         edge = valid & np.isfinite(zmin) & ((zmax - zmin) > p.edge_threshold)
         hit = edge & (rng.random(out.shape) < p.flying_pixel_prob)
-        mix = rng.random(out.shape).astype(np.float32)
+        mix = rng.random(out.shape, dtype=np.float32)
         out = np.where(hit, zmin + mix * (zmax - zmin), out).astype(np.float32)
     if p.depth_sigma_const > 0.0 or p.depth_sigma_quad > 0.0:
         sigma = p.depth_sigma_const + p.depth_sigma_quad * out * out
-        out = out + (sigma * rng.standard_normal(out.shape)).astype(np.float32)
+        out = out + sigma * rng.standard_normal(out.shape, dtype=np.float32)
     drop = ~valid
     if p.grazing_angle_deg < 90.0:
         drop |= cos_incidence < math.cos(math.radians(p.grazing_angle_deg))

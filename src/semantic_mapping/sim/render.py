@@ -55,13 +55,15 @@ class Renderer:
         self._values = np.asarray(values + [0], dtype=np.int32)
         self._offsets = np.asarray(offsets + [0], dtype=np.int64)
         self._colours = np.concatenate(colours + [np.zeros((1, 3), np.float32)]).astype(np.float32)
+        # the miss slot stays black
         self._invalid_slot = len(values)
         self._structure_gid = 0
         w, h = intrinsics.width, intrinsics.height
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-        self._dirs = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
-                               np.ones_like(u)], axis=-1).reshape(-1, 3)
-        self._dir_norm = np.linalg.norm(self._dirs, axis=1).astype(np.float32)
+        dirs = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy,
+                         np.ones_like(u)], axis=-1).reshape(-1, 3)
+        self._dirs = dirs.astype(np.float32)
+        self._inv_norm = (1.0 / np.linalg.norm(dirs, axis=1)).astype(np.float32)
 
     def _add(self, mesh: Mesh) -> int:
         t = o3d.t.geometry.TriangleMesh()
@@ -72,32 +74,36 @@ class Renderer:
     def render(self, T_world_camera: np.ndarray) -> RenderResult:
         """Render from the optical frame pose ``T_world_camera`` (4, 4)."""
         intr = self.intrinsics
-        R, t = T_world_camera[:3, :3], T_world_camera[:3, 3]
-        d = self._dirs @ R.T
-        rays = np.empty((d.shape[0], 6), dtype=np.float32)
+        R = T_world_camera[:3, :3].astype(np.float32)
+        t = T_world_camera[:3, 3].astype(np.float32)
+        rays = np.empty((self._dirs.shape[0], 6), dtype=np.float32)
         rays[:, :3] = t
-        rays[:, 3:] = d
-        res = self._rc.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
+        rays[:, 3:] = self._dirs @ R.T
+        res = self._rc.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=self.threads)
         t_hit = res['t_hit'].numpy()
-        gid = res['geometry_ids'].numpy().astype(np.int64)
-        pid = res['primitive_ids'].numpy().astype(np.int64)
-        normals = res['primitive_normals'].numpy()
+        gid = res['geometry_ids'].numpy()
         hit = np.isfinite(t_hit)
-        gid = np.where(hit, gid, self._invalid_slot)
-        depth = np.where(hit, t_hit, 0.0).astype(np.float32)
+        gid = np.where(hit, gid, np.uint32(self._invalid_slot)).astype(np.intp)
+        depth = np.where(hit, t_hit, np.float32(0.0))
         instance = self._values[gid]
-        colour = self._colours[np.where(hit, self._offsets[gid] + pid, len(self._colours) - 1)]
-        unit = d.astype(np.float32) / self._dir_norm[:, None]
-        cos_inc = np.abs(np.einsum('ij,ij->i', normals, unit)).astype(np.float32)
+        tri = self._offsets[gid] + res['primitive_ids'].numpy()
+        tri[~hit] = len(self._colours) - 1
+        colour = self._colours[tri]
+        normals = res['primitive_normals'].numpy()
+        # |cos| of the incidence angle: normal . ray / |ray|; world ray = R @ camera ray
+        cos_inc = np.abs(np.einsum('ij,ij->i', normals, rays[:, 3:])) * self._inv_norm
         sun = np.abs(normals @ _SUN.astype(np.float32))
-        shade = np.clip(0.3 + 0.45 * sun + 0.35 * cos_inc, 0.0, 1.0)
+        shade = 0.3 + 0.45 * sun + 0.35 * cos_inc
         # a checker on the floor so that it has texture
-        p = t.astype(np.float32) + unit * (t_hit * self._dir_norm)[:, None]
-        floor = hit & (gid == self._structure_gid) & (np.abs(p[:, 2]) < 0.01)
-        checker = (np.floor(np.where(floor, p[:, 0], 0) / 0.5) + np.floor(np.where(floor, p[:, 1], 0) / 0.5)) % 2
-        shade = shade * np.where(floor & (checker > 0), 0.8, 1.0)
-        rgb = np.where(hit[:, None], colour * shade[:, None], np.float32(0.0))
-        rgb = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        floor = (gid == self._structure_gid) & (np.abs(rays[:, 5] * depth + t[2]) < 0.01)
+        cx = np.floor(2.0 * (t[0] + rays[:, 3] * depth))
+        cy = np.floor(2.0 * (t[1] + rays[:, 4] * depth))
+        odd = floor & ((cx + cy) % 2 > 0)
+        shade[odd] *= np.float32(0.8)
+        np.minimum(shade, 1.0, out=shade)
+        colour *= (shade * 255.0)[:, None]
+        colour += 0.5
+        rgb = colour.astype(np.uint8)
         h, w = intr.height, intr.width
-        return RenderResult(depth=depth.reshape(h, w), instance=instance.reshape(h, w).astype(np.int32),
+        return RenderResult(depth=depth.reshape(h, w), instance=instance.reshape(h, w),
                             rgb=rgb.reshape(h, w, 3), cos_incidence=cos_inc.reshape(h, w))
