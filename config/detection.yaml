@@ -5,6 +5,7 @@ backend: onnx                 # onnx (YOLOv8-seg on onnxruntime) | ground_truth 
 model_path: ''                # YOLOv8-seg ONNX export; set by launch/detection.launch
 providers: [CPUExecutionProvider]   # e.g. [CUDAExecutionProvider, CPUExecutionProvider]
 intra_op_threads: 0           # onnxruntime intra-op threads, 0 = its default
+thread_spinning: false        # onnxruntime threads busy-wait after each run (steals CPU from the rest)
 conf_threshold: 0.25          # minimum class score, 0..1
 iou_threshold: 0.7            # class-aware NMS IoU threshold, 0..1
 max_detections: 100           # per frame, after NMS

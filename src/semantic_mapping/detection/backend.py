@@ -69,7 +69,7 @@ class OnnxBackend(Backend):
         self.cfg = cfg
         self.stats = stats
         self.model = YoloSegmenter(cfg.model_path, cfg.providers, cfg.intra_op_threads,
-                                   cfg.class_names)
+                                   cfg.class_names, cfg.thread_spinning)
         self.names = self.model.names
         self.notes = list(self.model.notes)
         self.allowed = self.model.class_ids(cfg.classes) if cfg.classes else None

@@ -63,6 +63,8 @@ class DetectionConfig:
             ``[CUDAExecutionProvider, CPUExecutionProvider]``; unavailable ones are skipped
             (logged), CPU is always the last resort.
         intra_op_threads: onnxruntime intra-op threads (0 = onnxruntime's default).
+        thread_spinning: let onnxruntime's threads busy-wait after each run (its default);
+            off, they sleep and leave the cores to the decoder, tracker and other nodes.
         conf_threshold: minimum class score kept by the decoder, 0..1.
         iou_threshold: NMS IoU threshold (class-aware), 0..1.
         max_detections: at most this many instances per frame (after NMS).
@@ -80,6 +82,7 @@ class DetectionConfig:
     model_path: str = ''
     providers: List[str] = dataclasses.field(default_factory=lambda: ['CPUExecutionProvider'])
     intra_op_threads: int = 0
+    thread_spinning: bool = False
     conf_threshold: float = 0.25
     iou_threshold: float = 0.7
     max_detections: int = 100

@@ -84,6 +84,8 @@ class YoloSegmenter:
         providers: execution providers in order of preference (unavailable ones skipped).
         intra_op_threads: onnxruntime intra-op threads (0 = its default).
         class_names: override of the model's class names (empty = the model's).
+        thread_spinning: onnxruntime's intra-op threads busy-wait between runs (its default);
+            off, the cores are free for post-processing as soon as a run ends.
 
     Attributes:
         names: class names (index = class id).
@@ -97,7 +99,8 @@ class YoloSegmenter:
     """
 
     def __init__(self, model_path: str, providers: Sequence[str] = ('CPUExecutionProvider',),
-                 intra_op_threads: int = 0, class_names: Sequence[str] = ()):
+                 intra_op_threads: int = 0, class_names: Sequence[str] = (),
+                 thread_spinning: bool = False):
         import onnxruntime as ort
 
         self.notes: List[str] = []
@@ -110,6 +113,8 @@ class YoloSegmenter:
         opts = ort.SessionOptions()
         if intra_op_threads > 0:
             opts.intra_op_num_threads = int(intra_op_threads)
+        opts.add_session_config_entry('session.intra_op.allow_spinning',
+                                      '1' if thread_spinning else '0')
         try:
             self.session = ort.InferenceSession(model_path, sess_options=opts, providers=chosen)
         except Exception as exc:  # onnxruntime raises its own exception types
