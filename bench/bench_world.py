@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 import tracemalloc
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')
@@ -63,6 +64,24 @@ FRONT = [(0, -1), (2, 1), (1, -1)]      # a view from -x, -y, above
 BACK = [(0, 1), (2, 1), (1, -1)]        # another side: shares the top and -y faces
 
 
+def measure2(fn, repeat, warmup=0, setup=None):
+    """Like bench.common.measure, but returns (wall, cpu) seconds per call: on a shared machine
+    the process CPU time shows the cost without the waiting for other processes."""
+    cpu = []
+
+    def wrapped():
+        c0 = time.process_time()
+        fn()
+        cpu.append(time.process_time() - c0)
+    wall = measure(wrapped, repeat=repeat, warmup=warmup, setup=setup)
+    return wall, np.asarray(cpu[warmup:])
+
+
+def add(records, name, wall, cpu, scale=1.0, **params):
+    records.append(record(name, 'ms', wall * 1e3 / scale, **params))
+    records.append(record(name + ' (CPU time)', 'ms', cpu * 1e3 / scale, **params))
+
+
 def build(n, rng, merge_mode='incremental'):
     world = WorldModel(WorldConfig(merge_mode=merge_mode))
     for start in range(0, n, FRAME):
@@ -90,11 +109,11 @@ def main():
                 k = next(it)
                 r = world.update(frames[k % len(frames)], stamp=1e4 + k)
                 assert len(r.merged) == FRAME, r
-            t = measure(merge_frame, repeat=30, warmup=0)
-            records.append(record('update per frame, merge %s (5 objects)' % kind, 'ms',
-                                  t * 1e3, stored=n))
-            records.append(record('update per object, merge %s' % kind, 'ms', t * 1e3 / FRAME,
-                                  stored=n))
+            wall, cpu = measure2(merge_frame, repeat=30)
+            add(records, 'update per frame, merge %s (5 objects), %d stored' % (kind, n), wall,
+                cpu, stored=n)
+            add(records, 'update per object, merge %s, %d stored' % (kind, n), wall, cpu,
+                scale=FRAME, stored=n)
 
         # new objects far from the map (insert path); removed again so the size stays n
         new = [[observation(10 ** 4 + 5 * k + j, rng, FRONT) for j in range(FRAME)]
@@ -109,8 +128,9 @@ def main():
         def undo():
             world.remove(inserted)
             inserted.clear()
-        t = measure(insert_frame, repeat=30, warmup=3, setup=undo)
-        records.append(record('update per object, insert', 'ms', t * 1e3 / FRAME, stored=n))
+        wall, cpu = measure2(insert_frame, repeat=30, warmup=3, setup=undo)
+        add(records, 'update per object, insert, %d stored' % n, wall, cpu, scale=FRAME,
+            stored=n)
         pool[n] = world
 
     # the thesis' merge (re-clean the whole concatenated cloud) for comparison
@@ -119,28 +139,28 @@ def main():
         frames = [[observation(int(i), rng, sides) for i in rng.choice(1000, FRAME, replace=False)]
                   for _ in range(15)]
         it3 = iter(range(10 ** 9))
-        t = measure(lambda: world.update(frames[next(it3) % len(frames)], stamp=3e4),
-                    repeat=15, warmup=0)
-        records.append(record('update per object, merge %s, merge_mode full' % kind, 'ms',
-                              t * 1e3 / FRAME, stored=1000))
+        wall, cpu = measure2(lambda: world.update(frames[next(it3) % len(frames)], stamp=3e4),
+                             repeat=15)
+        add(records, 'update per object, merge %s, 1000 stored, merge_mode full' % kind, wall,
+            cpu, scale=FRAME, stored=1000)
 
     world = pool[1000]
     extent = 40 * SPACING
     centers = rng.uniform(0, extent, (200, 3)) * [1, 1 / 1.6, 0]
     ci = iter(range(10 ** 9))
-    t = measure(lambda: world.query(centers[next(ci) % 200], 2.0), repeat=200, warmup=10)
-    records.append(record('query radius 2 m', 'ms', t * 1e3, stored=1000))
-    t = measure(lambda: world.get_all(), repeat=30, warmup=3)
-    records.append(record('get_all', 'ms', t * 1e3, stored=1000))
+    wall, cpu = measure2(lambda: world.query(centers[next(ci) % 200], 2.0), repeat=200, warmup=10)
+    add(records, 'query radius 2 m, 1000 stored', wall, cpu, stored=1000)
+    wall, cpu = measure2(lambda: world.get_all(), repeat=30, warmup=3)
+    add(records, 'get_all, 1000 stored', wall, cpu, stored=1000)
     try:  # what the service adds: the messages (no clouds / with clouds)
         from semantic_mapping.ros.conversions import object_to_msg
         t = measure(lambda: [object_to_msg(o, False) for o in world.get_all()], repeat=10,
                     warmup=2)
-        records.append(record('get_all + messages, no clouds', 'ms', t * 1e3, stored=1000))
+        records.append(record('get_all + messages, no clouds, 1000 stored', 'ms', t * 1e3, stored=1000))
         res = world.query(centers[0], 2.0)
         t = measure(lambda: [object_to_msg(o, False) for o in world.query(centers[0], 2.0)],
                     repeat=100, warmup=5)
-        records.append(record('query + messages, no clouds', 'ms', t * 1e3, stored=1000,
+        records.append(record('query + messages, no clouds, 1000 stored', 'ms', t * 1e3, stored=1000,
                               found=len(res)))
     except ImportError:
         print('(ROS messages not importable: run through scripts/rosenv.sh for the message '
@@ -156,7 +176,7 @@ def main():
     used = tracemalloc.get_traced_memory()[0] - base
     tracemalloc.stop()
     n_points = sum(len(o.points) for o in world.get_all())
-    records.append(record('memory per object', 'kB', [used / 1000 / 1024], stored=1000,
+    records.append(record('memory per object, 1000 stored', 'kB', [used / 1000 / 1024], stored=1000,
                           mean_points=n_points / 1000.0,
                           array_kB=world.memory_bytes() / 1000 / 1024))
     records.append(record('load average during the run', '1-min', [os.getloadavg()[0]]))

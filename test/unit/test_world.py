@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from semantic_mapping import occupancy
+from semantic_mapping.cloud import oriented_box
 from semantic_mapping.config import ConfigError, config_from_dict, load_yaml
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import LabelVote, WorldConfig, WorldModel, majority_label
@@ -104,6 +105,11 @@ def test_incremental_merge_matches_full_merge():
         boxes[mode] = w.get(1)
     a, b = boxes['incremental'], boxes['full']
     assert occupancy.dice(a.points, b.points, 0.05) > 0.9
+    # the incrementally kept box is the minimal box of all the points, and encloses them
+    ref = oriented_box(a.points)
+    assert np.prod(a.box.extent) == pytest.approx(np.prod(ref.extent), rel=0.03)
+    local = (a.points - a.box.center) @ a.box.R
+    assert (np.abs(local) <= a.box.extent / 2 + 1e-5).all()
     np.testing.assert_allclose(np.sort(a.box.extent), np.sort(b.box.extent), atol=0.05)
     np.testing.assert_allclose(a.centroid, b.centroid, atol=0.03)
 

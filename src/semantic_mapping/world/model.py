@@ -31,7 +31,7 @@ import threading
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 
 from semantic_mapping import occupancy
 from semantic_mapping.cloud import as_points, clean_cloud, oriented_box, voxel_downsample
@@ -93,6 +93,21 @@ def _encloses(box: OrientedBox, points: np.ndarray, tol: float = 1e-6) -> bool:
     return bool((np.abs(local) <= np.asarray(box.extent) / 2.0 + tol).all())
 
 
+def _prefix_from(subseq: np.ndarray, head: np.ndarray) -> int:
+    """How many leading rows of ``subseq`` (an order-preserving subset of
+    ``concat(head, tail)``) come from ``head`` (binary search on row membership)."""
+    def in_head(j: int) -> bool:
+        return bool(np.all(head == subseq[j], axis=1).any())
+    lo, hi = 0, subseq.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if in_head(mid):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
 @dataclasses.dataclass
 class MappedObject:
     """One object of the map.
@@ -113,6 +128,8 @@ class MappedObject:
         dynamic: its class is dynamic (replaced, not accumulated).
         frame_id: world frame.
         keys: occupancy-grid keys of ``points`` for the Dice (derived, not saved).
+        hull: convex-hull vertices of ``points`` when known (derived, not saved), so a merge
+            recomputes the box from the hull and the added points only.
     """
 
     id: int
@@ -133,6 +150,7 @@ class MappedObject:
     dynamic: bool = False
     frame_id: str = 'map'
     keys: np.ndarray = dataclasses.field(default=None, repr=False, compare=False)  # type: ignore
+    hull: Optional[np.ndarray] = dataclasses.field(default=None, repr=False, compare=False)
 
     def refresh_label(self) -> None:
         """Recompute ``label``, ``class_id`` and ``score`` from ``votes``."""
@@ -149,6 +167,33 @@ class MappedObject:
         self.centroid = pts.astype(np.float64).mean(axis=0) if pts.shape[0] else np.zeros(3)
         self.keys = _readonly(occupancy.voxel_keys(pts, cell))
         self.box = box if _valid_box(box) else oriented_box(pts)
+        self.hull = None
+
+    def append_points(self, added: np.ndarray, cell: float) -> None:
+        """Add (M, 3) points to the cloud; update centroid, keys and box incrementally.
+
+        The box stays when it encloses the added points (it is then still the minimal one);
+        otherwise it is recomputed from the convex hull of the old hull and the added points,
+        which has the same minimal box as the whole cloud.
+        """
+        added = np.ascontiguousarray(added, dtype=np.float32).reshape(-1, 3)
+        if added.shape[0] == 0:
+            return
+        n = self.points.shape[0]
+        merged = np.concatenate([self.points, added])
+        box, hull = self.box, self.hull
+        if not _encloses(self.box, added):
+            base = self.hull if self.hull is not None else self.points
+            cand = np.concatenate([base, added]).astype(np.float64)
+            try:
+                hull = cand[ConvexHull(cand).vertices].astype(np.float32)
+                box = oriented_box(hull)
+            except (RuntimeError, ValueError):   # qhull: degenerate (e.g. coplanar) cloud
+                hull, box = None, oriented_box(merged)
+        self.centroid = (self.centroid * n + added.astype(np.float64).sum(axis=0)) / merged.shape[0]
+        self.points = _readonly(merged)
+        self.keys = _readonly(np.union1d(self.keys, occupancy.voxel_keys(added, cell)))
+        self.box, self.hull = box, hull
 
     def nbytes(self) -> int:
         """Bytes held by the arrays of this object (points and keys)."""
@@ -338,19 +383,21 @@ class WorldModel:
         obj.refresh_label()
 
     def _merged_points(self, obj: MappedObject, views: List[np.ndarray]) -> Optional[np.ndarray]:
-        """The cloud of ``obj`` with ``views`` merged in, or None when it does not change.
+        """``merge_mode: full`` (thesis 5.4.1): the stored cloud and the views concatenated,
+        voxelized and cleaned; None when fewer than ``min_points`` are left."""
+        c = self.cfg.cleaning
+        merged, _ = clean_cloud(np.concatenate([obj.points] + views), c)
+        return merged if merged.shape[0] >= c.min_points else None
 
-        ``merge_mode: full`` (thesis): concatenate, then voxelize and clean all of it.
-        ``incremental``: the stored cloud is clean already, so only the new points farther than
-        one voxel from it (looked for outside the occupancy cells it occupies) are voxelized and
-        cleaned, together with the stored points around them (within
-        ``max(ror_radius, 3 voxels)``) as context, and appended. The stored points
-        stay as they are; the cost depends on what is new, not on the object's size.
+    def _added_points(self, obj: MappedObject, views: List[np.ndarray]) -> Optional[np.ndarray]:
+        """``merge_mode: incremental``: the points the views add to ``obj``, or None.
+
+        The stored cloud is clean already, so only the new points farther than one voxel from
+        it (looked for outside the occupancy cells it occupies) are voxelized and cleaned,
+        together with the stored points around them (within ``max(ror_radius, 3 voxels)``) as
+        context. The cost depends on what a view adds, not on the object's size.
         """
         c = self.cfg.cleaning
-        if self.cfg.merge_mode == 'full' or c.voxel_size <= 0.0:
-            merged, _ = clean_cloud(np.concatenate([obj.points] + views), c)
-            return merged if merged.shape[0] >= c.min_points else None
         v, cell = c.voxel_size, self.cfg.dice_cell
         margin = max(c.ror_radius, 3.0 * v)
         new = np.concatenate(views)
@@ -376,13 +423,9 @@ class WorldModel:
             return None
         cleaned, _ = clean_cloud(np.concatenate([fresh, context]),
                                  dataclasses.replace(c, voxel_size=0.0))
-        added = cleaned
-        if context.shape[0]:                    # the context points are stored points
-            d, _ = cKDTree(context).query(cleaned, k=1)
-            added = cleaned[d > 0.0]
-        if added.shape[0] == 0:
-            return None
-        return np.concatenate([obj.points, added])
+        # the filters keep the inliers in input order: the fresh survivors come first
+        m = _prefix_from(cleaned, fresh)
+        return cleaned[:m] if m > 0 else None
 
     def _new_object(self, ob: _Obs) -> MappedObject:
         obj = MappedObject(id=self._next_id, points=ob.points, centroid=ob.centroid,
@@ -437,12 +480,14 @@ class WorldModel:
                     obj.set_points(ob.points, ob.rec.box, self.cfg.dice_cell)
                     result.replaced.append(oid)
                 else:
-                    merged = self._merged_points(obj, [o.points for o in obs])
-                    if merged is not None:
-                        # a box that still encloses every point stays the minimal one
-                        keep = obj.box if _encloses(obj.box, merged[len(obj.points):]) \
-                            and self.cfg.merge_mode == 'incremental' else None
-                        obj.set_points(merged, keep, self.cfg.dice_cell)
+                    if self.cfg.merge_mode == 'full' or self.cfg.cleaning.voxel_size <= 0.0:
+                        merged = self._merged_points(obj, [o.points for o in obs])
+                        if merged is not None:
+                            obj.set_points(merged, None, self.cfg.dice_cell)
+                    else:
+                        added = self._added_points(obj, [o.points for o in obs])
+                        if added is not None:
+                            obj.append_points(added, self.cfg.dice_cell)
                     result.merged.append(oid)
                 self._observe(obj, obs)
             for i, (ob, oid) in enumerate(zip(prepared, targets)):
