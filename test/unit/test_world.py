@@ -367,3 +367,18 @@ def test_concurrent_readers_and_removers_while_frames_stream():
     assert len(removed) == len(set(removed))
     assert set(w.ids()) == inserted - set(removed)
     assert len(w) == len(inserted) - len(removed)
+
+
+def test_cleaning_keeps_input_order():
+    """The incremental merge finds the new points as a prefix of the cleaned cloud."""
+    import dataclasses
+
+    from semantic_mapping.cloud import CloudFilterConfig, clean_cloud
+    rng = np.random.default_rng(7)
+    pts = np.vstack([box_surface([0, 0, 0.4]), rng.uniform(-1, 1, (30, 3))]).astype(np.float32)
+    pts = pts[rng.permutation(len(pts))]
+    out, counts = clean_cloud(pts, dataclasses.replace(CloudFilterConfig(), voxel_size=0.0))
+    assert 0 < counts['ror'] < len(pts)
+    where = {tuple(p): i for i, p in enumerate(pts.tolist())}
+    idx = np.array([where[tuple(p)] for p in out.tolist()])
+    assert (np.diff(idx) > 0).all()
