@@ -67,10 +67,12 @@ class MappingTest(unittest.TestCase):
         cls.diag = {}
         cls.cv = threading.Condition()
         cls.pub = rospy.Publisher('/detection_results', DetectionArray, queue_size=5)
-        rospy.Subscriber('/objects', ObjectArray, cls._on_objects)
+        cls.sub = rospy.Subscriber('/objects', ObjectArray, cls._on_objects)
         rospy.Subscriber('/diagnostics', DiagnosticArray, cls._on_diag)
+        # both directions connected to the mapping node before the first frame
         deadline = time.monotonic() + 30.0
-        while cls.pub.get_num_connections() == 0 and time.monotonic() < deadline:
+        while (cls.pub.get_num_connections() == 0 or cls.sub.get_num_connections() == 0) \
+                and time.monotonic() < deadline:
             time.sleep(0.1)
 
     @classmethod
