@@ -1,48 +1,330 @@
 #!/usr/bin/env python3
-"""make demo: bring up the package on a private ROS master and show its interfaces.
+"""make demo: the whole pipeline on a replayed bag, live, on a private ROS master.
 
-Starts ``rosmaster`` on a free port (ROS_HOME and logs in a temporary directory), launches
-``semantic_mapping.launch``, waits until every node the launch file declares is registered,
-prints the nodes, services and topics, and shuts everything down.
+Default (the built-in simulator): records the ``lab`` scene into a bag once (cached in
+``demo_output/cache/``, with its ground truth), starts a ROS master, ``roslaunch``es
+``semantic_mapping.launch`` (detection with the ground-truth backend, mapping, world) with
+``use_sim_time``, plays the bag with ``rosbag play --clock``, waits until the map stops changing,
+saves it through ``/world/save_map`` (``demo_output/map/``), asks ``/world/query_objects`` for the
+confirmed objects near a point as navigation code would, and evaluates the map against the
+ground truth (thesis chapter 7; table on the terminal, ``demo_output/report/``).
+
+``--model M.onnx --frames DIR`` runs the real YOLOv8-seg detector on a folder of real RGB-D
+frames instead (7-Scenes or TUM layout, converted to a bag with ``tools/frames_to_bag``): the
+map, the object list and a top-down picture (``demo_output/report/topdown.png``); there is no
+ground truth to score against.
+
+Every process started here ends when the demo ends (also on Ctrl-C or an error).
 """
 
+from __future__ import annotations
+
 import argparse
+import json
+import os
+import re
+import subprocess
 import sys
 import time
+from typing import List, Optional, Sequence
 
-from semantic_mapping.ros.session import RosSession
+ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, 'src'))
+
+from semantic_mapping.ros.session import RosSession  # noqa: E402
+
+OUT = os.path.join(ROOT, 'demo_output')
+README_BEGIN = '<!-- demo results: begin (written by scripts/demo.py --update-readme) -->'
+README_END = '<!-- demo results: end -->'
+
+#: the default recording: the lab scene, default seed and noise (config/sim.yaml), 20 s at 30 Hz
+DEFAULT_SECONDS = 20.0
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--timeout', type=float, default=60.0,
-                        help='seconds to wait for the nodes (default 60)')
-    parser.add_argument('--keep-logs', action='store_true', help='keep ROS_HOME and the logs')
-    args = parser.parse_args(argv)
+def log(msg: str) -> None:
+    print('[demo %s] %s' % (time.strftime('%H:%M:%S'), msg), flush=True)
 
-    with RosSession(keep_logs=args.keep_logs) as ros:
-        print('ROS master on %s, ROS_HOME=%s' % (ros.uri, ros.home))
-        declared = [n.strip() for n in ros.run(['roslaunch', '--nodes', 'semantic_mapping',
-                                                 'semantic_mapping.launch']).split()]
-        print('launch file declares: %s' % (', '.join(declared) or '(no nodes)'))
-        launch = ros.launch('semantic_mapping', 'semantic_mapping.launch')
-        t0 = time.monotonic()
+
+def tool(name: str, args: Sequence[str], timeout: float) -> None:
+    """Run ``tools/<name>`` with this interpreter; raise with its output when it fails."""
+    cmd = [sys.executable, os.path.join(ROOT, 'tools', name)] + list(args)
+    p = subprocess.run(cmd, timeout=timeout)
+    if p.returncode != 0:
+        raise RuntimeError('%s exited with %d' % (' '.join(cmd), p.returncode))
+
+
+# ---------------------------------------------------------------------------------- inputs
+
+def sim_bag(seconds: float, rate: float) -> tuple:
+    """The cached lab bag and its ground-truth folder (recorded when missing or stale)."""
+    cache = os.path.join(OUT, 'cache')
+    bag = os.path.join(cache, 'lab_%gs_%gHz.bag' % (seconds, rate))
+    log('simulator bag %s (recorded once, then reused)' % os.path.relpath(bag, ROOT))
+    tool('make_sim_bag', ['--config', os.path.join(ROOT, 'config', 'sim.yaml'), '--scene', 'lab',
+                          '--seconds', str(seconds), '--rate', str(rate), '--out', bag],
+         timeout=1800)
+    return bag, os.path.splitext(bag)[0] + '_gt'
+
+
+def frames_bag(folder: str, max_frames: int) -> str:
+    """The frame folder as a bag (cached by folder name and frame count)."""
+    cache = os.path.join(OUT, 'cache')
+    name = re.sub(r'[^A-Za-z0-9_.-]', '_', os.path.basename(os.path.normpath(folder)))
+    bag = os.path.join(cache, '%s_%d.bag' % (name, max_frames))
+    if os.path.exists(bag):
+        log('frames bag %s (cached)' % os.path.relpath(bag, ROOT))
+        return bag
+    os.makedirs(cache, exist_ok=True)
+    log('converting %s into %s' % (folder, os.path.relpath(bag, ROOT)))
+    tool('frames_to_bag', ['--in', folder, '--out', bag + '.part', '--max-frames', str(max_frames)],
+         timeout=1800)
+    os.replace(bag + '.part', bag)
+    return bag
+
+
+# ------------------------------------------------------------------------------- the run
+
+class Navigator:
+    """What navigation code does: a rospy node with service proxies to the world node."""
+
+    def __init__(self, uri: str):
+        os.environ['ROS_MASTER_URI'] = uri
+        os.environ['ROS_IP'] = '127.0.0.1'
+        import rospy
+        from semantic_mapping import srv
+        self.rospy, self.srv = rospy, srv
+        rospy.init_node('demo_navigator', anonymous=True, disable_signals=True)
+
+    def proxy(self, name: str, cls, timeout: float = 30.0):
+        self.rospy.wait_for_service(name, timeout)
+        return self.rospy.ServiceProxy(name, cls)
+
+    def get_all(self, confirmed_only: bool = False):
+        return self.proxy('/world/get_all_objects', self.srv.GetAllObjects)(
+            confirmed_only=confirmed_only, include_clouds=False).objects
+
+    def save(self, path: str = ''):
+        return self.proxy('/world/save_map', self.srv.SaveMap)(path=path)
+
+    def query(self, center, radius: float, label: str = '', confirmed_only: bool = True):
+        from geometry_msgs.msg import Point
+        return self.proxy('/world/query_objects', self.srv.QueryObjects)(
+            center=Point(*center), radius=radius, label=label, confirmed_only=confirmed_only,
+            include_clouds=False).objects
+
+    def shutdown(self) -> None:
+        self.rospy.signal_shutdown('demo finished')
+
+
+def wait_settled(nav: Navigator, timeout: float, quiet: float = 4.0) -> int:
+    """Wait until the map's objects and detection counts stop changing for ``quiet`` seconds."""
+    deadline = time.monotonic() + timeout
+    last, since = None, time.monotonic()
+    while time.monotonic() < deadline:
+        objs = nav.get_all()
+        state = (len(objs), sum(o.n_detections for o in objs))
+        if state != last:
+            last, since = state, time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            break
+        time.sleep(0.5)
+    return last[0] if last else 0
+
+
+def describe(o) -> str:
+    c, s = o.centroid, o.box_size
+    return ('#%-3d %-14s score %.2f  centroid (%6.2f, %6.2f, %5.2f) m  box %.2f x %.2f x %.2f m  '
+            'seen %3d x%s' % (o.id, o.label, o.score, c.x, c.y, c.z, s.x, s.y, s.z,
+                              o.n_detections, '' if o.confirmed else '  (unconfirmed)'))
+
+
+def run_live(bag: str, launch_args: List[str], rate: float, map_dir: str, timeout: float,
+             keep_logs: bool, query_center, query_label: str) -> int:
+    """Master, pipeline, bag replay, save and query. Returns the number of confirmed objects."""
+    with RosSession(keep_logs=keep_logs) as ros:
+        log('ROS master on %s (ROS_HOME %s)' % (ros.uri, ros.home))
+        args = ['use_sim_time:=true', 'map_dir:=%s' % map_dir] + launch_args
+        log('roslaunch semantic_mapping semantic_mapping.launch %s' % ' '.join(args))
+        launch = ros.launch('semantic_mapping', 'semantic_mapping.launch', args)
         try:
-            ros.wait_for_nodes(declared + ['/rosout'], timeout=args.timeout)
+            ros.wait_for_nodes(['/detection', '/mapping', '/world'], timeout=90)
+            ros.wait_for_services(['/world/save_map', '/world/query_objects'], timeout=60)
         except TimeoutError as exc:
-            print('FAILED: %s\n--- roslaunch output:\n%s' % (exc, open(ros.log_path('roslaunch')).read()))
-            return 1
-        print('all nodes up after %.1f s' % (time.monotonic() - t0))
-        for title, cmd in (('nodes', ['rosnode', 'list']), ('services', ['rosservice', 'list']),
-                           ('topics', ['rostopic', 'list'])):
-            print('\n== %s\n%s' % (title, ros.run(cmd).strip()))
-        for title, cmd in (('semantic_mapping/ObjectArray', ['rosmsg', 'show', 'semantic_mapping/ObjectArray']),
-                           ('semantic_mapping/QueryObjects', ['rossrv', 'show', 'semantic_mapping/QueryObjects'])):
-            print('\n== %s\n%s' % (title, ros.run(cmd).strip()))
+            print(open(ros.log_path('roslaunch'), errors='replace').read()[-4000:])
+            raise RuntimeError('the pipeline did not come up: %s' % exc)
+        nav = Navigator(ros.uri)
+        try:
+            time.sleep(2.0)  # subscriptions connect
+            log('rosbag play --clock -r %g %s' % (rate, os.path.relpath(bag, ROOT)))
+            t0 = time.monotonic()
+            play = ros.popen(['rosbag', 'play', '--clock', '-q', '-r', str(rate), bag],
+                             log_name='rosbag_play')
+            try:
+                play.wait(timeout)
+            except subprocess.TimeoutExpired:
+                raise RuntimeError('rosbag play did not finish within %.0f s' % timeout)
+            if play.returncode != 0:
+                raise RuntimeError('rosbag play exited with %d; see %s'
+                                   % (play.returncode, ros.log_path('rosbag_play')))
+            log('bag played in %.1f s; waiting for the pipeline to finish' % (time.monotonic() - t0))
+            n = wait_settled(nav, timeout=60.0)
+            log('%d objects in the map' % n)
+            ans = nav.save('')
+            log('/world/save_map -> success=%s: %s' % (ans.success, ans.message))
+            if not ans.success:
+                raise RuntimeError('save_map failed: %s' % ans.message)
+            print('\n$ rosservice call /world/query_objects "{center: {x: %.1f, y: %.1f, z: %.1f}, '
+                  'radius: 2.0, label: \'%s\', confirmed_only: true, include_clouds: false}"'
+                  % (tuple(query_center) + (query_label,)))
+            found = nav.query(query_center, 2.0, query_label)
+            print('%d %s within 2 m of (%.1f, %.1f, %.1f), nearest first:'
+                  % (len(found), query_label or 'objects', *query_center))
+            for o in found:
+                print('  ' + describe(o))
+            confirmed = nav.get_all(confirmed_only=True)
+            print('\nthe whole map (confirmed objects, /world/get_all_objects):')
+            for o in confirmed:
+                print('  ' + describe(o))
+            print()
+        finally:
+            nav.shutdown()
         if launch.poll() is not None:
-            print('FAILED: roslaunch exited with %s' % launch.returncode)
-            return 1
-    print('\ndemo finished: every process ended')
+            raise RuntimeError('roslaunch exited early with %s' % launch.returncode)
+    log('every process of the session has ended')
+    return len(confirmed)
+
+
+# ------------------------------------------------------------------------------- results
+
+def evaluate(map_dir: str, gt_dir: str, report_dir: str) -> dict:
+    from semantic_mapping.eval.evaluate import EvalConfig, evaluate_files, format_table, write_report
+    res = evaluate_files(map_dir, os.path.join(gt_dir, 'labels.json'),
+                         os.path.join(gt_dir, 'scene.ply'), EvalConfig())
+    print(format_table(res))
+    written = write_report(res, report_dir)
+    focus = res.at(0.4)
+    print('\nat tau = 0.4: mAP %.3f, mLP %.3f (acceptance: mAP >= 0.85, mLP >= 0.70)'
+          % (focus.mAP, focus.mLP))
+    print('report and plots:')
+    for name in sorted(written):
+        print('  %-10s %s' % (name, os.path.relpath(written[name], ROOT)))
+    return {'mAP': focus.mAP, 'mLP': focus.mLP, 'report': written['markdown']}
+
+
+def topdown(map_dir: str, path: str, title: str) -> str:
+    """Top-down picture of a saved map: each object's points and oriented box, labelled."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from semantic_mapping.world import load_map
+    objs = load_map(map_dir)
+    fig, ax = plt.subplots(figsize=(8, 8))
+    cmap = plt.get_cmap('tab10')
+    labels = sorted({o.label for o in objs})
+    for o in objs:
+        col = cmap(labels.index(o.label) % 10)
+        p = np.asarray(o.points)
+        ax.scatter(p[:, 0], p[:, 1], s=1.5, color=col, linewidths=0, rasterized=True)
+        R, e = np.asarray(o.box.R), np.asarray(o.box.extent)
+        cube = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        xy = (np.asarray(o.box.center) + (cube * e / 2.0) @ R.T)[:, :2]
+        hull = xy[np.argsort(np.arctan2(xy[:, 1] - xy[:, 1].mean(), xy[:, 0] - xy[:, 0].mean()))]
+        hull = np.vstack([hull, hull[:1]])
+        ax.plot(hull[:, 0], hull[:, 1], '-', color=col, lw=0.6)
+        ax.text(o.centroid[0], o.centroid[1], '%s #%d' % (o.label, o.id), fontsize=6,
+                ha='center', color='k')
+    for i, lab in enumerate(labels):
+        ax.plot([], [], 'o', color=cmap(i % 10), label=lab)
+    ax.legend(fontsize=7, loc='upper left', bbox_to_anchor=(1.01, 1.0))
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('y (m)')
+    ax.set_title(title)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches='tight')
+    plt.close(fig)
+    return path
+
+
+def update_readme(report_md: str, extra: str) -> None:
+    """Replace the README's generated results section with the report (between markers)."""
+    readme = os.path.join(ROOT, 'README.md')
+    text = open(readme, encoding='utf-8').read()
+    if README_BEGIN not in text or README_END not in text:
+        log('README.md has no demo results markers; not updated')
+        return
+    body = open(report_md, encoding='utf-8').read()
+    body = re.sub(r'^# .*\n', '', body, count=1).replace('\n## ', '\n#### ')
+    body = re.sub(r'!\[[^\]]*\]\([^)]*\)\n?', '', body)
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    new = '%s%s\n%s\n%s\n%s%s' % (head, README_BEGIN, extra.strip(), body.strip(), README_END, tail)
+    with open(readme, 'w', encoding='utf-8') as f:
+        f.write(new)
+    log('README.md results section updated')
+
+
+# ---------------------------------------------------------------------------------- main
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument('--model', help='YOLOv8-seg ONNX model: run the real detector on --frames')
+    ap.add_argument('--frames', help='folder of real RGB-D frames (7-Scenes or TUM layout)')
+    ap.add_argument('--max-frames', type=int, default=300, help='frames of --frames to use')
+    ap.add_argument('--seconds', type=float, default=DEFAULT_SECONDS,
+                    help='length of the simulator recording')
+    ap.add_argument('--sim-rate', type=float, default=30.0, help='simulator frame rate (Hz)')
+    ap.add_argument('--rate', type=float, default=0.0,
+                    help='rosbag play rate (0 = 0.25 for the simulator, 0.1 for --model)')
+    ap.add_argument('--keep-logs', action='store_true', help='keep ROS_HOME and the node logs')
+    ap.add_argument('--update-readme', action='store_true',
+                    help="write the evaluation into README.md's demo results section")
+    args = ap.parse_args(argv)
+    if bool(args.model) != bool(args.frames):
+        ap.error('--model and --frames go together')
+    t_start = time.monotonic()
+    map_dir = os.path.join(OUT, 'map')
+    report_dir = os.path.join(OUT, 'report')
+    os.makedirs(report_dir, exist_ok=True)
+    try:
+        if args.model:
+            model = os.path.abspath(args.model)
+            if not os.path.isfile(model):
+                ap.error('model not found: %s' % model)
+            bag = frames_bag(os.path.abspath(args.frames), args.max_frames)
+            rate = args.rate or 0.1
+            launch = ['backend:=onnx', 'model_path:=%s' % model]
+            n = run_live(bag, launch, rate, map_dir, timeout=540, keep_logs=args.keep_logs,
+                         query_center=(0.0, 0.0, 0.0), query_label='')
+            path = topdown(map_dir, os.path.join(report_dir, 'topdown.png'),
+                           'Map of %s (YOLOv8-seg, top-down)' % os.path.basename(
+                               os.path.normpath(args.frames)))
+            log('%d confirmed objects; top-down picture: %s' % (n, os.path.relpath(path, ROOT)))
+        else:
+            bag, gt_dir = sim_bag(args.seconds, args.sim_rate)
+            rate = args.rate or 0.25
+            n = run_live(bag, ['backend:=ground_truth'], rate, map_dir, timeout=540,
+                         keep_logs=args.keep_logs, query_center=(0.0, 0.0, 0.0),
+                         query_label='chair')
+            log('evaluating %s against %s' % (os.path.relpath(map_dir, ROOT),
+                                              os.path.relpath(gt_dir, ROOT)))
+            summary = evaluate(map_dir, gt_dir, report_dir)
+            with open(os.path.join(report_dir, 'demo.json'), 'w') as f:
+                json.dump({'bag': os.path.relpath(bag, ROOT), 'play_rate': rate,
+                           'confirmed_objects': n, 'mAP@0.4': summary['mAP'],
+                           'mLP@0.4': summary['mLP']}, f, indent=1)
+            if args.update_readme:
+                update_readme(summary['report'],
+                              'Lab scene, %g s at %g Hz, noise `realsense`, ground-truth detector, '
+                              'live pipeline (`rosbag play --clock -r %g`).\n'
+                              % (args.seconds, args.sim_rate, rate))
+    except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
+        print('demo FAILED: %s' % exc, file=sys.stderr)
+        return 1
+    log('demo finished in %.0f s; outputs in %s' % (time.monotonic() - t_start,
+                                                     os.path.relpath(OUT, ROOT)))
     return 0
 
 

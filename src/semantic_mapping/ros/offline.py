@@ -1,0 +1,331 @@
+"""Offline mapping: detection, mapping and world in one process over a bag, without a master.
+
+``rosrun semantic_mapping offline_mapper --bag B --out MAP_DIR`` (``tools/offline_mapper``)
+uses :class:`OfflineMapper`. It runs the nodes' own per-frame code on the bag's messages, in
+bag order, one frame at a time and nothing dropped:
+
+- detection: :class:`semantic_mapping.ros.detection_node.FrameProcessor` (the backend from
+  :func:`~semantic_mapping.detection.backend.make_backend` + ByteTrack) on the colour, depth,
+  camera_info (and, for the ground-truth backend, instance mask) messages of one colour stamp;
+- mapping: :class:`semantic_mapping.ros.mapping_node.MappingProcessor` on that DetectionArray,
+  with ``T_world_camera`` looked up at the image stamp in a ``tf2_ros.Buffer`` filled from the
+  bag's ``/tf`` and ``/tf_static`` (all of them, before the first frame, so that a lookup never
+  depends on how far the bag has been read: same bag, same map);
+- world: :class:`semantic_mapping.world.WorldModel.update` with the frame's objects converted
+  as the world node converts them (:func:`~semantic_mapping.ros.conversions.msg_to_object`),
+  and :meth:`~semantic_mapping.world.WorldModel.clean_up` every ``cleanup_period`` seconds of
+  bag time and once at the end (the world node's clean-up thread, on the data clock).
+
+Differences from the live graph: no frame is dropped (the nodes drop frames when busy), and the
+colour/depth/info/mask messages are paired by stamp (nearest within ``sync_slop``) instead of
+``message_filters.ApproximateTimeSynchronizer``, which needs ROS time.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import os
+import sys
+import time
+from typing import Deque, Dict, List, Optional, Sequence, TextIO, Tuple
+
+import rosbag
+import rospy
+import tf2_ros
+from tf2_msgs.msg import TFMessage
+
+from semantic_mapping.detection.backend import Backend, make_backend
+from semantic_mapping.detection.config import DetectionConfig
+from semantic_mapping.mapping import MappingConfig
+from semantic_mapping.ros.bag_writer import BagTopics, Progress
+from semantic_mapping.ros.conversions import ConversionError, msg_to_object, stamp_to_sec
+from semantic_mapping.ros.detection_node import FrameProcessor
+from semantic_mapping.ros.mapping_node import DropFrame, MappingProcessor
+from semantic_mapping.timing import StageStats
+from semantic_mapping.world import WorldConfig, WorldModel, save_map
+
+
+@dataclasses.dataclass
+class OfflineResult:
+    """What one run did.
+
+    Attributes:
+        frames: colour frames read; ``mapped``: frames whose objects reached the world model.
+        dropped: per reason (``bad_input``, ``no_transform``, ``detection``), frames skipped.
+        objects: objects in the map at the end; ``confirmed`` of them confirmed.
+        seconds: wall time of the whole run; ``bag_seconds``: time the frames span.
+        stage_seconds: total wall seconds per top-level stage (``read``, ``detection``,
+            ``mapping``, ``world``, ``clean_up``).
+        map_dir: where the map was saved ('' if not saved).
+    """
+
+    frames: int = 0
+    mapped: int = 0
+    dropped: Dict[str, int] = dataclasses.field(default_factory=dict)
+    objects: int = 0
+    confirmed: int = 0
+    seconds: float = 0.0
+    bag_seconds: float = 0.0
+    stage_seconds: Dict[str, float] = dataclasses.field(default_factory=dict)
+    map_dir: str = ''
+
+
+class StampPairer:
+    """Pairs each colour message with the depth, camera_info (and mask) message nearest to its
+    header stamp within ``slop`` seconds, in bag order (deterministic).
+
+    :meth:`add` buffers a message; :meth:`ready` returns the colour frames that can be decided
+    (every other topic has a message at least as new as the colour stamp + slop, or the bag
+    ended); a colour frame without a partner within ``slop`` is returned with ``None`` there.
+    """
+
+    def __init__(self, others: Sequence[str], slop: float):
+        self.others = list(others)
+        self.slop = float(slop)
+        self.color: Deque[Tuple[float, object]] = collections.deque()
+        self.queues: Dict[str, Deque[Tuple[float, object]]] = {k: collections.deque()
+                                                               for k in self.others}
+
+    def add(self, kind: str, msg) -> None:
+        t = stamp_to_sec(msg.header.stamp)
+        (self.color if kind == 'color' else self.queues[kind]).append((t, msg))
+
+    def ready(self, final: bool = False) -> List[Tuple[object, Dict[str, object]]]:
+        out = []
+        while self.color:
+            t, color = self.color[0]
+            if not final and any(not q or q[-1][0] < t + self.slop for q in self.queues.values()):
+                break
+            self.color.popleft()
+            parts: Dict[str, object] = {}
+            for kind, q in self.queues.items():
+                while q and q[0][0] < t - self.slop:      # too old for this and later frames
+                    q.popleft()
+                best = min(((abs(tq - t), i) for i, (tq, _) in enumerate(q)
+                            if abs(tq - t) <= self.slop), default=None)
+                parts[kind] = q[best[1]][1] if best is not None else None
+            out.append((color, parts))
+        return out
+
+
+def default_model_path() -> str:
+    """The shared model: ``$SEMANTIC_MAPPING_SHARED/models/...``, else ``../shared`` beside the
+    repository (as ``launch/detection.launch``)."""
+    here = os.path.dirname(os.path.realpath(__file__))
+    shared = os.environ.get('SEMANTIC_MAPPING_SHARED',
+                            os.path.normpath(os.path.join(here, '..', '..', '..', '..', 'shared')))
+    return os.path.join(shared, 'models', 'yolov8n-seg-coco-int8.onnx')
+
+
+def read_tf(bag: rosbag.Bag, buffer: tf2_ros.Buffer, topics: BagTopics) -> int:
+    """Put every transform of the bag's ``/tf`` and ``/tf_static`` into ``buffer``; returns
+    how many. The messages are decoded as ``tf2_msgs/TFMessage`` (tf2 wants those types, not
+    the bag's own dynamically generated classes)."""
+    n = 0
+    for topic, raw, _ in bag.read_messages(topics=[topics.tf, topics.tf_static], raw=True):
+        if raw[2] != TFMessage._md5sum:
+            raise ValueError('%s holds %s messages, not tf2_msgs/TFMessage' % (topic, raw[0]))
+        msg = TFMessage().deserialize(raw[1])
+        static = topic == topics.tf_static
+        for t in msg.transforms:
+            if static:
+                buffer.set_transform_static(t, 'bag')
+            else:
+                buffer.set_transform(t, 'bag')
+            n += 1
+    return n
+
+
+class OfflineMapper:
+    """Detection + mapping + world over a bag, frame by frame, in one process.
+
+    Args:
+        detection: detection parameters (``backend``, ``model_path``, tracker, ...).
+        mapping: mapping parameters; ``tf_timeout`` is ignored (the buffer holds the whole
+            bag's tf, nothing is waited for).
+        world: world model parameters (``frame_id`` must be ``mapping.world_frame``).
+        topics: the bag's topic names (the RealSense driver's by default).
+        backend: a ready backend (default: ``make_backend(detection)``).
+    """
+
+    def __init__(self, detection: DetectionConfig, mapping: MappingConfig, world: WorldConfig,
+                 topics: Optional[BagTopics] = None, backend: Optional[Backend] = None):
+        if world.frame_id != mapping.world_frame:
+            raise ValueError('the mapping world_frame %r and the world frame_id %r differ; set '
+                             'both to the same frame' % (mapping.world_frame, world.frame_id))
+        self.detection_cfg = detection
+        self.mapping_cfg = dataclasses.replace(mapping, tf_timeout=0.0)
+        self.world_cfg = world
+        self.topics = topics or BagTopics()
+        self.detection_stats = StageStats(window=100000)
+        self.mapping_stats = StageStats(window=100000)
+        self.world_stats = StageStats(window=100000)
+        self.backend = backend if backend is not None else make_backend(detection)
+        self.detector = FrameProcessor(self.backend, detection, self.detection_stats)
+        self.model = WorldModel(world)
+        self.buffer: Optional[tf2_ros.Buffer] = None
+        self.mapper: Optional[MappingProcessor] = None
+
+    def _topic_kinds(self) -> Dict[str, str]:
+        tp = self.topics
+        kinds = {tp.color: 'color', tp.depth: 'depth', tp.color_info: 'info'}
+        if self.detector.needs_instance_mask:
+            kinds[tp.instance_mask] = 'mask'
+        return kinds
+
+    def run(self, bag_path: str, out_dir: str = '', progress: bool = True,
+            max_frames: int = 0, stream: Optional[TextIO] = None) -> OfflineResult:
+        """Map the bag; save the map to ``out_dir`` (if given).
+
+        Raises:
+            OSError / rosbag.ROSBagException: the bag cannot be read, the map not written.
+            ValueError: the bag lacks a topic the run needs (the message lists the bag's).
+        """
+        stream = stream or sys.stderr
+        res = OfflineResult()
+        tot: Dict[str, float] = collections.OrderedDict(
+            (k, 0.0) for k in ('read', 'detection', 'mapping', 'world', 'clean_up'))
+        t_start = time.perf_counter()
+        kinds = self._topic_kinds()
+        with rosbag.Bag(bag_path, 'r') as bag:
+            info = bag.get_type_and_topic_info().topics
+            missing = [t for t in kinds if t not in info]
+            if missing:
+                raise ValueError('%s has no %s (it has: %s); for the ground_truth detector the '
+                                 'bag needs the simulator\'s instance mask (make_sim_bag)'
+                                 % (bag_path, ', '.join(missing), ', '.join(sorted(info))))
+            n_color = info[self.topics.color].message_count
+            total = min(n_color, max_frames) if max_frames > 0 else n_color
+            span = max(bag.get_end_time() - bag.get_start_time(), 0.0)
+            self.buffer = tf2_ros.Buffer(cache_time=rospy.Duration.from_sec(span + 60.0),
+                                         debug=False)
+            t0 = time.perf_counter()
+            n_tf = read_tf(bag, self.buffer, self.topics)
+            tot['read'] += time.perf_counter() - t0
+            if n_tf == 0:
+                print('offline_mapper: %s has no transforms on %s / %s; every frame will be '
+                      'dropped (no T_world_camera)' % (bag_path, self.topics.tf,
+                                                      self.topics.tf_static), file=stream)
+            self.mapper = MappingProcessor(self.mapping_cfg, self.buffer, self.mapping_stats)
+            pairer = StampPairer([k for k in kinds.values() if k != 'color'],
+                                 self.detection_cfg.sync_slop)
+            bar = Progress(total, 'offline_mapper', stream) if progress else None
+            first = last = None
+            next_cleanup = None
+            done = False
+            t0 = time.perf_counter()
+            for topic, msg, _ in bag.read_messages(topics=list(kinds)):
+                pairer.add(kinds[topic], msg)
+                tot['read'] += time.perf_counter() - t0
+                for color, parts in pairer.ready():
+                    stamp = self._frame(color, parts, res, tot)
+                    first = stamp if first is None else first
+                    last = stamp
+                    if next_cleanup is None:
+                        next_cleanup = stamp + self.world_cfg.cleanup_period
+                    elif self.world_cfg.cleanup_period > 0 and stamp >= next_cleanup:
+                        self._clean_up(tot)
+                        next_cleanup = stamp + self.world_cfg.cleanup_period
+                    if bar is not None:
+                        bar.update(res.frames)
+                    if max_frames > 0 and res.frames >= max_frames:
+                        done = True
+                        break
+                t0 = time.perf_counter()
+                if done:
+                    break
+            if not done:
+                for color, parts in pairer.ready(final=True):
+                    if max_frames > 0 and res.frames >= max_frames:
+                        break
+                    last = self._frame(color, parts, res, tot)
+                    first = last if first is None else first
+                    if bar is not None:
+                        bar.update(res.frames)
+        self._clean_up(tot)
+        res.bag_seconds = (last - first) if first is not None else 0.0
+        objs = self.model.objects()
+        res.objects = len(objs)
+        res.confirmed = sum(1 for o in objs if o.confirmed)
+        if out_dir:
+            res.map_dir = save_map(out_dir, objs, frame_id=self.world_cfg.frame_id,
+                                   next_id=self.model.next_id)
+        res.seconds = time.perf_counter() - t_start
+        res.stage_seconds = dict(tot)
+        return res
+
+    def _clean_up(self, tot: Dict[str, float]) -> None:
+        t0 = time.perf_counter()
+        removed = self.model.clean_up()
+        self.world_stats.count('cleaned', len(removed))
+        tot['clean_up'] += time.perf_counter() - t0
+
+    def _frame(self, color, parts: Dict[str, object], res: OfflineResult,
+               tot: Dict[str, float]) -> float:
+        """Detection, mapping and world for one colour frame; returns its stamp (s)."""
+        res.frames += 1
+        stamp = stamp_to_sec(color.header.stamp)
+        lacking = [k for k, v in parts.items() if v is None]
+        if lacking:
+            res.dropped['unpaired'] = res.dropped.get('unpaired', 0) + 1
+            return stamp
+        t0 = time.perf_counter()
+        try:
+            det_msg, _, _ = self.detector.process(color, parts['depth'], parts['info'],
+                                                  parts.get('mask'))
+        except ConversionError:
+            res.dropped['detection'] = res.dropped.get('detection', 0) + 1
+            return stamp
+        finally:
+            tot['detection'] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        try:
+            out, _ = self.mapper.process(det_msg)
+        except DropFrame as exc:
+            res.dropped[exc.reason] = res.dropped.get(exc.reason, 0) + 1
+            return stamp
+        finally:
+            tot['mapping'] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.update_world(out)
+        tot['world'] += time.perf_counter() - t0
+        res.mapped += 1
+        return stamp
+
+    def update_world(self, msg) -> None:
+        """One ObjectArray into the world model, converted as the world node converts it."""
+        records = []
+        for m in msg.objects:
+            if m.header.frame_id and m.header.frame_id != self.world_cfg.frame_id:
+                self.world_stats.count('wrong_frame')
+                continue
+            try:
+                records.append(msg_to_object(m))
+            except ConversionError:
+                self.world_stats.count('bad_objects')
+        stamp = stamp_to_sec(msg.header.stamp)
+        with self.world_stats.time('update'):
+            result = self.model.update(records, stamp if stamp > 0 else None)
+        self.world_stats.count('inserted', len(result.inserted))
+        self.world_stats.count('merged', len(result.merged))
+        self.world_stats.count('rejected', len(result.rejected))
+
+    def timing_summary(self, res: OfflineResult) -> str:
+        """A multi-line summary: totals per stage, then each component's stage medians."""
+        lines = ['%d frames (%.1f s of bag) in %.1f s: %.1f frames/s, %.2fx real time; %d mapped, '
+                 'dropped %s' % (res.frames, res.bag_seconds, res.seconds,
+                                 res.frames / max(res.seconds, 1e-9),
+                                 res.bag_seconds / max(res.seconds, 1e-9), res.mapped,
+                                 ', '.join('%s %d' % kv for kv in sorted(res.dropped.items()))
+                                 or 'none')]
+        lines.append('%-10s %9s %9s' % ('stage', 'total s', 'ms/frame'))
+        for k, v in res.stage_seconds.items():
+            lines.append('%-10s %9.2f %9.2f' % (k, v, 1e3 * v / max(res.frames, 1)))
+        for name, st in (('detection', self.detection_stats), ('mapping', self.mapping_stats),
+                         ('world', self.world_stats)):
+            lines.append('%s: %s' % (name, st.format()))
+        lines.append('map: %d objects (%d confirmed)%s' % (res.objects, res.confirmed,
+                                                           ' in %s' % res.map_dir
+                                                           if res.map_dir else ''))
+        return '\n'.join(lines)
