@@ -18,6 +18,6 @@ cloud:                    # per-object cleaning (semantic_mapping.cloud.CloudFil
   ror_nb_points: 4        # radius outlier removal: keep points with >= this many others ...; 0 = off
   ror_radius: 0.08        # ... within this radius
   min_points: 5           # objects with fewer cleaned points are dropped (counted)
-stamp_jump_reset: 1.0     # clear the tf buffer when a frame is this much older than the last (bag loop)
+stamp_jump_reset: 1.0     # clear the tf buffer when /tf or frame stamps jump back this much (bag loop)
 stats_period: 1.0         # /diagnostics period; 0 = off
 stats_log_every: 30.0     # timing log line period; 0 = never

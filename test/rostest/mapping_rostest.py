@@ -9,24 +9,33 @@ import numpy as np
 import rospy
 import rostest
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TransformStamped
 from rosgraph_msgs.msg import Clock
+from tf2_msgs.msg import TFMessage
 
-from semantic_mapping.geometry import CameraIntrinsics
+from semantic_mapping.geometry import CameraIntrinsics, make_transform
 from semantic_mapping.msg import DetectionArray, ObjectArray
-from semantic_mapping.ros.conversions import cloud_to_points, frame_to_msg
+from semantic_mapping.ros.conversions import cloud_to_points, frame_to_msg, matrix_to_transform
 from semantic_mapping.types import DetectionFrame, Instance
 
 INTR = CameraIntrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480)
 # the static tf of mapping.test: optical z = map x, optical x = map -y, optical y = map -z
 R_WC = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 t_WC = np.array([0.5, 0.0, 1.2])
+MOVING = 'moving_camera_optical_frame'
 
 
 class SimClock:
-    """Publishes /clock every 10 ms of wall time; :meth:`set` jumps it (e.g. back, a bag loop)."""
+    """Publishes /clock every 10 ms of wall time; :meth:`set` jumps it (e.g. back, a bag loop).
+
+    It also publishes, on /tf at each clock tick, ``map`` -> ``moving_camera`` (the static
+    camera's rotation, translation ``(moving_x, 0, 1.2)``), as a bag's robot pose would come.
+    """
 
     def __init__(self, start: float):
         self._pub = rospy.Publisher('/clock', Clock, queue_size=10)
+        self._tf = rospy.Publisher('/tf', TFMessage, queue_size=10)
+        self.moving_x = 0.5
         self._t = start
         self._lock = threading.Lock()
         self._run = True
@@ -42,8 +51,17 @@ class SimClock:
             with self._lock:
                 self._t += 0.01
                 t = self._t
-            self._pub.publish(Clock(clock=rospy.Time.from_sec(t)))
+            stamp = rospy.Time.from_sec(t)
+            self._pub.publish(Clock(clock=stamp))
+            tf = TransformStamped()
+            tf.header.stamp, tf.header.frame_id, tf.child_frame_id = stamp, 'map', MOVING
+            tf.transform = matrix_to_transform(make_transform(R_WC, [self.moving_x, 0.0, 1.2]))
+            self._tf.publish(TFMessage(transforms=[tf]))
             time.sleep(0.01)
+
+    def now(self) -> float:
+        with self._lock:
+            return self._t
 
     def stop(self) -> None:
         self._run = False
@@ -118,11 +136,11 @@ class MappingTest(unittest.TestCase):
         self.fail('counter %s = %s after %.0f s, expected >= %d (diagnostics: %s)'
                   % (name, value, timeout, at_least, self.diag))
 
-    def check_world_points(self, obj, x, y, w, h, depth_m=2.0):
+    def check_world_points(self, obj, x, y, w, h, depth_m=2.0, camera_x=0.5):
         pts = cloud_to_points(obj.cloud)
         self.assertGreaterEqual(pts.shape[0], 5)
-        # the plane 2 m ahead of the camera is the plane map x = 2.5
-        np.testing.assert_allclose(pts[:, 0], 0.5 + depth_m, atol=0.01)
+        # the plane 2 m ahead of the camera is the plane map x = camera x + 2
+        np.testing.assert_allclose(pts[:, 0], camera_x + depth_m, atol=0.01)
         # inside the box's frustum: map y = -X, map z = 1.2 - Y
         X = (np.array([x, x + w - 1]) - INTR.cx) * depth_m / INTR.fx
         Y = (np.array([y, y + h - 1]) - INTR.cy) * depth_m / INTR.fy
@@ -131,7 +149,7 @@ class MappingTest(unittest.TestCase):
         c = obj.centroid
         cam = np.array([(x + (w - 1) / 2 - INTR.cx) * depth_m / INTR.fx,
                         (y + (h - 1) / 2 - INTR.cy) * depth_m / INTR.fy, depth_m])
-        np.testing.assert_allclose([c.x, c.y, c.z], R_WC @ cam + t_WC, atol=0.03)
+        np.testing.assert_allclose([c.x, c.y, c.z], R_WC @ cam + [camera_x, 0.0, 1.2], atol=0.03)
 
     def test_1_objects_in_world_frame(self):
         msg = frame(100.5, [box(100, 120, 120, 100, 'tv', 3), box(400, 260, 90, 80, 'chair', 8)])
@@ -164,14 +182,27 @@ class MappingTest(unittest.TestCase):
         self.assertIsNotNone(out, 'the node stopped mapping after bad frames')
         self.check_world_points(out.objects[0], 300, 200, 60, 60)
 
-    def test_3_time_jump_back_keeps_static_tf(self):
-        self.clock.set(20.0)  # rosbag play --loop starts over
+    def test_3_bag_loop(self):
+        # a moving camera (dynamic tf) before the loop
+        before = frame(self.clock.now() - 0.3, [box(200, 150, 80, 80, 'book', 4)],
+                       frame_id=MOVING)
+        out = self.send(before)
+        self.assertIsNotNone(out, 'no ObjectArray for a camera on /tf')
+        self.check_world_points(out.objects[0], 200, 150, 80, 80, camera_x=0.5)
+        # rosbag play --loop starts over: time jumps back, the pose differs at the new times
+        self.clock.moving_x = 1.5
+        self.clock.set(20.0)
         time.sleep(0.5)
-        msg = frame(20.5, [box(200, 150, 80, 80, 'book', 4)], depth_m=1.5)
-        out = self.send(msg)
-        self.assertIsNotNone(out, 'no ObjectArray after time jumped back (tf buffer lost the '
-                                  'static transform?)')
-        self.check_world_points(out.objects[0], 200, 150, 80, 80, depth_m=1.5)
+        self.assertGreater(self.clock.now(), 20.35)
+        after = frame(20.2, [box(200, 150, 80, 80, 'book', 4)], frame_id=MOVING, depth_m=1.5)
+        out = self.send(after)
+        self.assertIsNotNone(out, 'no ObjectArray after time jumped back: the tf buffer still '
+                                  'held the transforms of the first pass')
+        self.check_world_points(out.objects[0], 200, 150, 80, 80, depth_m=1.5, camera_x=1.5)
+        # and the static camera still works (static transforms survive the clear)
+        out = self.send(frame(20.3, [box(300, 200, 60, 60, 'cup', 1)]))
+        self.assertIsNotNone(out, 'the static transform was lost when the buffer was cleared')
+        self.check_world_points(out.objects[0], 300, 200, 60, 60)
 
     def test_4_diagnostics_survive_the_time_jump(self):
         # runs after test_3's jump back: the counters must still be published and count it

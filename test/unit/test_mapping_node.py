@@ -1,17 +1,19 @@
-"""MappingProcessor: DetectionArray message -> ObjectArray, with a real tf2 buffer (no master)."""
+"""MappingProcessor: DetectionArray message -> ObjectArray, with a real tf2 buffer (no master);
+ResettingTfListener's bag-loop reset fed through its /tf callback."""
 
 import numpy as np
 import pytest
 import rospy
 import tf2_ros
 from geometry_msgs.msg import TransformStamped
+from tf2_msgs.msg import TFMessage
 
 from semantic_mapping.cloud import CloudFilterConfig
 from semantic_mapping.geometry import CameraIntrinsics, make_transform
 from semantic_mapping.mapping import MappingConfig
 from semantic_mapping.ros.conversions import (cloud_to_points, frame_to_msg, matrix_to_transform,
                                               msg_to_object)
-from semantic_mapping.ros.mapping_node import DropFrame, MappingProcessor
+from semantic_mapping.ros.mapping_node import DropFrame, MappingProcessor, ResettingTfListener
 from semantic_mapping.types import DetectionFrame, Instance
 
 INTR = CameraIntrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480)
@@ -157,3 +159,45 @@ def test_frame_without_detections_gives_an_empty_array_without_tf():
     proc = MappingProcessor(raw_cfg(), tf2_ros.Buffer(debug=False))
     out, _ = proc.process(message([], stamp=7.0))
     assert out.objects == [] and out.header.frame_id == 'map' and out.header.stamp.secs == 7
+
+
+@pytest.fixture
+def wall_rostime():
+    """rospy.Time.now() without a node (wall time), restored afterwards."""
+    import rospy.rostime
+    before = rospy.rostime.is_rostime_initialized()
+    rospy.rostime.set_rostime_initialized(True)
+    yield
+    rospy.rostime.set_rostime_initialized(before)
+
+
+def tf_message(t, x, child=CAM):
+    m = TransformStamped()
+    m.header.frame_id, m.child_frame_id = 'map', child
+    m.header.stamp = rospy.Time.from_sec(t)
+    m.transform = matrix_to_transform(make_transform(R_WC, [x, 0.0, 1.2]))
+    return TFMessage(transforms=[m])
+
+
+def test_listener_clears_the_buffer_when_tf_stamps_jump_back(wall_rostime):
+    # a bag played with --loop but without simulated time: the /tf stamps start over
+    buf = tf2_ros.Buffer(cache_time=rospy.Duration(10.0), debug=False)
+    resets = []
+    listener = ResettingTfListener(buf, stamp_jump=1.0, on_reset=lambda: resets.append(1))
+    try:
+        add(buf, T_WC, child='static_cam')  # a static transform survives the clear
+        for t in (100.0, 100.1, 100.2):
+            listener._on_tf(tf_message(t, 0.0))
+        listener._on_tf(tf_message(99.5, 0.0))  # out of order by less than stamp_jump: kept
+        assert resets == []
+        for t in (20.0, 20.1):
+            listener._on_tf(tf_message(t, 1.0))
+        assert resets == [1] and listener.resets == 1
+        proc = MappingProcessor(raw_cfg(), buf)
+        out, _ = proc.process(message([instance(319, 239, 2, 2)], stamp=20.05))
+        np.testing.assert_allclose(cloud_to_points(out.objects[0].cloud)[:, 0], 3.0, atol=1e-4)
+        out, _ = proc.process(message([instance(319, 239, 2, 2)], stamp=20.05,
+                                      frame_id='static_cam'))
+        np.testing.assert_allclose(cloud_to_points(out.objects[0].cloud)[:, 0], 2.5, atol=1e-4)
+    finally:
+        listener.unregister()

@@ -35,8 +35,9 @@ class MappingConfig:
             4.4), ``pca`` (principal axes, cheaper) or ``none`` (empty box; the world node
             computes boxes when it merges).
         cloud: voxel size, SOR, ROR and min_points (:class:`~semantic_mapping.cloud.CloudFilterConfig`).
-        stamp_jump_reset: when a frame's stamp is more than this many seconds older than the
-            previous frame's (a bag loop), the tf buffer is cleared (static transforms kept).
+        stamp_jump_reset: when the stamps on /tf (per child frame) or of the frames jump back
+            by more than this many seconds (a bag loop without simulated time), the tf buffer
+            is cleared (static transforms kept); ROS time jumping back always clears it.
         stats_period: seconds between /diagnostics messages; 0 = off.
         stats_log_every: seconds between timing log lines; 0 = never.
     """

@@ -9,17 +9,17 @@ Topics (private names; ``launch/mapping.launch`` remaps them):
   id, its cleaned cloud, centroid and box (public name ``/objects``).
 
 Split in three so that the work can be tested and benchmarked without a master:
-:class:`ResettingTfListener` (fills a tf2 buffer; clears it, static transforms kept, when
-time jumps backwards), :class:`MappingProcessor` (message -> ObjectArray message, tf2 lookup
-included; no publishers or subscribers) and :class:`MappingNode` (subscriber, newest-wins queue
-of one, worker thread, publisher, diagnostics).
+:class:`ResettingTfListener` (fills a tf2 buffer; clears it when time jumps backwards),
+:class:`MappingProcessor` (message -> ObjectArray message, tf2 lookup included; no publishers
+or subscribers) and :class:`MappingNode` (subscriber, newest-wins queue of one, worker thread,
+publisher, diagnostics).
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from typing import Dict, Optional, Tuple
+from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 import rospy
@@ -52,18 +52,25 @@ class DropFrame(Exception):
 
 
 class ResettingTfListener:
-    """Fills ``buffer`` from ``/tf`` and ``/tf_static``, like ``tf2_ros.TransformListener``.
+    """Fills ``buffer`` from ``/tf`` and ``/tf_static``, like ``tf2_ros.TransformListener``, and
+    clears it when time jumps backwards: ROS time (``rosbag play --loop --clock`` with
+    ``use_sim_time``), or the stamps of one child frame on ``/tf`` by more than ``stamp_jump``
+    seconds (a looping bag without simulated time), or on :meth:`reset`.
 
-    When ROS time jumps backwards (``rosbag play --loop`` with ``use_sim_time``) or
-    :meth:`reset` is called, the buffer is cleared and the static transforms received so far are
-    put back (``/tf_static`` is latched and is not sent again, so the stock listener loses them).
+    Without the clear, tf2 ignores the replayed transforms as older than what it holds and
+    every frame after the loop is dropped. tf2's ``clear()`` keeps static transforms (which
+    are latched and not sent again). ``on_reset`` is called after each clear; ``resets``
+    counts them.
     """
 
-    def __init__(self, buffer: tf2_ros.Buffer, on_reset=None):
+    def __init__(self, buffer: tf2_ros.Buffer, stamp_jump: float = 1.0,
+                 on_reset: Optional[Callable[[], None]] = None):
         self.buffer = buffer
+        self.stamp_jump = rospy.Duration.from_sec(stamp_jump)
         self.on_reset = on_reset
+        self.resets = 0
         self._lock = threading.Lock()
-        self._static: Dict[Tuple[str, str], object] = {}
+        self._latest: Dict[str, rospy.Time] = {}
         self._last_now = rospy.Time.now()
         self._subs = [rospy.Subscriber('/tf', TFMessage, self._on_tf, queue_size=100),
                       rospy.Subscriber('/tf_static', TFMessage, self._on_tf_static,
@@ -82,26 +89,32 @@ class ResettingTfListener:
     def reset(self, why: str) -> None:
         with self._lock:
             self.buffer.clear()
-            for (authority, _), t in self._static.items():
-                self.buffer.set_transform_static(t, authority)
-        rospy.logwarn('%s: cleared the tf buffer (%d static transforms kept): %s',
-                      rospy.get_name(), len(self._static), why)
+            self._latest.clear()
+            self.resets += 1
+        rospy.logwarn('%s: cleared the tf buffer (static transforms kept): %s',
+                      rospy.get_name(), why)
         if self.on_reset is not None:
             self.on_reset()
 
     def _on_tf(self, msg: TFMessage) -> None:
         self.check_time()
-        who = msg._connection_header.get('callerid', 'default_authority')
-        with self._lock:
-            for t in msg.transforms:
+        who = getattr(msg, '_connection_header', {}).get('callerid', 'default_authority')
+        for t in msg.transforms:
+            last = self._latest.get(t.child_frame_id)
+            if last is not None and t.header.stamp + self.stamp_jump < last:
+                self.reset('transform %s -> %s jumped back from %.3f to %.3f s (bag loop?)'
+                           % (t.header.frame_id, t.child_frame_id, last.to_sec(),
+                              t.header.stamp.to_sec()))
+            with self._lock:
                 self.buffer.set_transform(t, who)
+                if last is None or t.header.stamp > last:
+                    self._latest[t.child_frame_id] = t.header.stamp
 
     def _on_tf_static(self, msg: TFMessage) -> None:
         self.check_time()
-        who = msg._connection_header.get('callerid', 'default_authority')
+        who = getattr(msg, '_connection_header', {}).get('callerid', 'default_authority')
         with self._lock:
             for t in msg.transforms:
-                self._static[(who, t.child_frame_id)] = t
                 self.buffer.set_transform_static(t, who)
 
     def unregister(self) -> None:
@@ -220,8 +233,9 @@ class MappingNode:
             self.stats.count(name, 0)
         self.buffer = tf2_ros.Buffer(cache_time=rospy.Duration.from_sec(cfg.tf_cache_time),
                                      debug=False)
-        self.listener = ResettingTfListener(self.buffer,
+        self.listener = ResettingTfListener(self.buffer, cfg.stamp_jump_reset,
                                             on_reset=lambda: self.stats.count('tf_resets'))
+        self._resets_seen = 0
         self.processor = MappingProcessor(cfg, self.buffer, self.stats)
         self._cv = threading.Condition()
         self._pending: Optional[Tuple[DetectionArray, float]] = None
@@ -254,11 +268,15 @@ class MappingNode:
                 self._handle(*item)
 
     def _check_jump(self, msg: DetectionArray) -> None:
+        """Clear the tf buffer when the frame stamps jump back and the listener did not already
+        (ROS time or /tf stamps jumping back) since the previous frame."""
         self.listener.check_time()
         stamp = stamp_to_sec(msg.header.stamp)
         last, self._last_stamp = self._last_stamp, stamp
-        if last is not None and stamp < last - self.cfg.stamp_jump_reset:
+        if last is not None and stamp < last - self.cfg.stamp_jump_reset \
+                and self.listener.resets == self._resets_seen:
             self.listener.reset('frame stamp jumped back from %.3f to %.3f s' % (last, stamp))
+        self._resets_seen = self.listener.resets
 
     def _handle(self, msg: DetectionArray, received: float) -> None:
         self._check_jump(msg)
