@@ -5,6 +5,11 @@ frame_id: map                 # fixed frame of the map; observations in another 
 search_radius: 1.0            # m, candidates have their centroid this close to the new one
 dice_threshold: 0.2           # same label: Dice > thr; different label: Dice > 2 * thr
 dice_cell: 0.05               # m, occupancy-grid cell size for the Dice
+dice_mode: local              # local: Dice with the part of the object near the view | global: whole clouds (thesis)
+dice_neighbourhood: 2         # cells around the view that count as the part it could have seen (local)
+dice_tolerance: 1             # cells of tolerance for a shared cell (local; 0 = same cell)
+track_gap: 2.0                # s, a view goes to the object with its track ID seen this recently; 0 = off
+fuse_fragments: true          # objects of one label that a single view matches are fused
 # Merged clouds are voxelized and cleaned like the mapping node's (thesis 4.1.3, 4.2)
 cleaning:
   voxel_size: 0.03            # m, 0 = off
@@ -12,7 +17,7 @@ cleaning:
   sor_std_ratio: 2.0
   ror_nb_points: 4            # radius outlier removal: min points within ror_radius, 0 = off
   ror_radius: 0.08            # m
-  min_points: 5               # observations with fewer points are refused
+  min_points: 20              # observations with fewer points are refused (slivers at the image edge)
 merge_mode: incremental       # clean only what a view adds (with its surroundings); full = re-clean all
 # Confirmation and clean-up
 confirm_detections: 3         # confirmed once seen in this many frames ...

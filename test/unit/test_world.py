@@ -39,6 +39,12 @@ def obs(points, label='chair', score=0.8, track_id=-1, class_id=56):
                         centroid=np.zeros(3), box=OrientedBox.empty(), track_id=track_id)
 
 
+def thesis_reid() -> WorldConfig:
+    """Algorithm 3 as the thesis has it: plain Dice of the whole clouds, no track IDs, no
+    fusion of fragments."""
+    return WorldConfig(dice_mode='global', track_gap=0.0, fuse_fragments=False)
+
+
 @pytest.fixture
 def world():
     return WorldModel(WorldConfig())
@@ -149,17 +155,17 @@ def test_misclassified_view_needs_double_threshold():
     d_strong = occupancy.dice(full, strong, 0.05)
     assert 0.2 < d_weak < 0.4 < d_strong
 
-    w = WorldModel()
+    w = WorldModel(thesis_reid())
     w.update([obs(full)], stamp=0.0)
     r = w.update([obs(weak, label='couch', class_id=57)], stamp=1.0)
     assert r.inserted and len(w) == 2               # different label: 0.2 < Dice <= 0.4 is not enough
 
-    w = WorldModel()
+    w = WorldModel(thesis_reid())
     w.update([obs(full)], stamp=0.0)
     r = w.update([obs(weak)], stamp=1.0)
     assert r.merged and len(w) == 1                 # the same view with the right label merges
 
-    w = WorldModel()
+    w = WorldModel(thesis_reid())
     w.update([obs(full)], stamp=0.0)
     w.update([obs(full, score=0.6)], stamp=0.5)
     r = w.update([obs(strong, label='couch', class_id=57, score=0.95)], stamp=1.0)
@@ -182,7 +188,8 @@ def test_best_candidate_wins_not_first(world):
     assert r.merged == [2]
 
 
-def test_one_frame_never_merges_into_its_own_new_objects(world):
+def test_one_frame_never_merges_into_its_own_new_objects():
+    world = WorldModel(thesis_reid())       # (fuse_fragments would fuse the two duplicates)
     a = box_surface([0.0, 0.0, 0.4])
     r = world.update([obs(a), obs(a + 0.01, score=0.7)], stamp=0.0)
     assert len(r.inserted) == 2 and len(world) == 2

@@ -22,6 +22,19 @@ class WorldConfig:
         dice_threshold: a candidate with the same label matches when the 3D Dice exceeds this;
             one with a different label needs twice this (Algorithm 3; thesis: 0.2).
         dice_cell: occupancy-grid cell size for the Dice, metres.
+        dice_mode: ``local``: an observation is compared with the part of the object within
+            ``dice_neighbourhood`` cells of it, with ``dice_tolerance`` cells of tolerance (a
+            partial view of a large reconstructed object scores by how well it fits there);
+            ``global``: the plain Dice of the whole clouds (thesis Algorithm 3).
+        dice_neighbourhood: cells (Chebyshev) around the observation that count as the part of
+            the object it could have seen (``local``).
+        dice_tolerance: an observation cell is shared when an object cell lies within this many
+            cells (``local``; 0 = same cell), absorbing depth noise at cell borders.
+        track_gap: an observation goes to the object with its track ID (same label, within
+            ``search_radius``) when that object was seen at most this many seconds before;
+            0 = track IDs are not used for re-identification.
+        fuse_fragments: when one observation matches several objects of its label, they are
+            fused into one (fragments of one object that this view connects).
         cleaning: how a merged cloud is voxelized and cleaned (as the mapping node does).
         merge_mode: ``incremental``: only the part of a new observation farther than one voxel
             from the object's cloud is voxelized and cleaned (with the stored points around it)
@@ -48,7 +61,13 @@ class WorldConfig:
     search_radius: float = 1.0
     dice_threshold: float = 0.2
     dice_cell: float = 0.05
-    cleaning: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
+    dice_mode: str = 'local'
+    dice_neighbourhood: int = 2
+    dice_tolerance: int = 1
+    track_gap: float = 2.0
+    fuse_fragments: bool = True
+    cleaning: CloudFilterConfig = dataclasses.field(
+        default_factory=lambda: CloudFilterConfig(min_points=20))
     merge_mode: str = 'incremental'
     confirm_detections: int = 3
     confirm_window: float = 10.0
@@ -82,6 +101,12 @@ class WorldConfig:
         if not (0.0 <= self.dice_threshold <= 0.5):
             raise ValueError('dice_threshold must lie in [0, 0.5] (a different label needs twice '
                              'it), got %r' % self.dice_threshold)
+        if self.dice_mode not in ('local', 'global'):
+            raise ValueError("dice_mode must be 'local' or 'global', got %r" % self.dice_mode)
+        if self.dice_neighbourhood < 0 or self.dice_tolerance < 0:
+            raise ValueError('dice_neighbourhood and dice_tolerance must be >= 0 cells, got %r '
+                             'and %r' % (self.dice_neighbourhood, self.dice_tolerance))
+        non_negative('track_gap')
         if self.merge_mode not in ('incremental', 'full'):
             raise ValueError("merge_mode must be 'incremental' or 'full', got %r" % self.merge_mode)
         if self.confirm_detections < 1:

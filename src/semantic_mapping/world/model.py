@@ -227,6 +227,8 @@ class UpdateResult:
         inserted, merged, replaced: IDs of new objects, of static objects that merged
             observations, of dynamic objects replaced by their latest observation.
         rejected: per rejected observation, why.
+        fused: IDs of objects merged into another one because a view matched both
+            (``fuse_fragments``); ``assigned`` names the object they went to.
     """
 
     assigned: List[Optional[int]] = dataclasses.field(default_factory=list)
@@ -234,6 +236,7 @@ class UpdateResult:
     merged: List[int] = dataclasses.field(default_factory=list)
     replaced: List[int] = dataclasses.field(default_factory=list)
     rejected: List[str] = dataclasses.field(default_factory=list)
+    fused: List[int] = dataclasses.field(default_factory=list)
 
 
 class _Obs:
@@ -331,23 +334,98 @@ class WorldModel:
                 out.append(_Obs(rec, pts, cfg.dice_cell, t, rec.label in self._dynamic))
         return out
 
-    def _reidentify(self, ob: _Obs) -> Optional[int]:
-        """Algorithm 3 with the best candidate: the static object with the highest Dice that
-        passes the label-dependent threshold, or None."""
-        thr = self.cfg.dice_threshold
-        ids, dist = self._near(ob.centroid, self.cfg.search_radius)
+    def _overlap(self, ob: _Obs, obj: MappedObject, near: Optional[np.ndarray]) -> float:
+        """The Dice of Algorithm 3 between an observation and an object.
+
+        ``dice_mode: global``: the plain Dice of the two occupancy grids (thesis). ``local``:
+        the Dice between the observation and the part of the object within
+        ``dice_neighbourhood`` cells of it (``near``: the observation's cells dilated by that),
+        an observation cell counting as shared when an object cell lies within
+        ``dice_tolerance`` cells (at most 1.0). A partial view of a large, reconstructed object
+        then scores by how well it fits where it was seen, not by how much of the object it
+        covers; separate objects still share no cells.
+        """
+        if near is None:
+            return occupancy.dice_keys(ob.keys, obj.keys)
+        part = obj.keys[occupancy.contains(near, obj.keys)]
+        if part.size == 0:
+            return 0.0
+        tol = self.cfg.dice_tolerance
+        grown = occupancy.dilate_keys(part, tol) if tol > 0 else part
+        shared = int(np.count_nonzero(occupancy.contains(grown, ob.keys)))
+        return min(1.0, 2.0 * shared / (ob.keys.size + part.size))
+
+    def _reidentify(self, ob: _Obs) -> Tuple[Optional[int], List[int]]:
+        """Algorithm 3 with the best candidate.
+
+        Returns:
+            (the static object the observation belongs to, or None; the other static objects
+            of the observation's label that it matches too: fragments of one object that this
+            view connects, fused when ``fuse_fragments`` is on).
+
+        With ``track_gap`` > 0, the object whose latest track ID is the observation's (same
+        label, centroid within ``search_radius``, seen at most ``track_gap`` seconds before)
+        is the match: the tracker followed it in the image, also where the new view shares no
+        cells with the old ones (the other side of a chair). Otherwise the static object with
+        the highest Dice (:meth:`_overlap`) above the label-dependent threshold.
+        """
+        cfg = self.cfg
+        thr = cfg.dice_threshold
+        ids, dist = self._near(ob.centroid, cfg.search_radius)
+        near = occupancy.dilate_keys(ob.keys, cfg.dice_neighbourhood) \
+            if cfg.dice_mode == 'local' else None
         best, best_key = None, None
+        tracked, tracked_d = None, math.inf
+        same: List[int] = []
+        tid = int(ob.rec.track_id)
         for oid, d in zip(ids.tolist(), dist.tolist()):
             obj = self._objects[oid]
             if obj.dynamic:
                 continue
-            dice = occupancy.dice_keys(ob.keys, obj.keys)
+            if cfg.track_gap > 0 and tid >= 0 and obj.track_id == tid \
+                    and obj.label == ob.rec.label and ob.stamp - obj.last_seen <= cfg.track_gap \
+                    and d < tracked_d:
+                tracked, tracked_d = oid, d
+            dice = self._overlap(ob, obj, near)
             need = thr if obj.label == ob.rec.label else 2.0 * thr
             if dice > need:
+                if obj.label == ob.rec.label:
+                    same.append(oid)
                 key = (dice, -d)
                 if best_key is None or key > best_key:
                     best, best_key = oid, key
-        return best
+        if tracked is not None:
+            best = tracked
+        if best is None or not cfg.fuse_fragments or self._objects[best].label != ob.rec.label:
+            return best, []
+        return best, [oid for oid in same if oid != best]
+
+    def _fuse(self, keep: MappedObject, gone: MappedObject) -> None:
+        """Merge the object ``gone`` into ``keep`` (points, votes, tracks, stamps)."""
+        if self.cfg.merge_mode == 'full' or self.cfg.cleaning.voxel_size <= 0.0:
+            merged = self._merged_points(keep, [gone.points])
+            if merged is not None:
+                keep.set_points(merged, None, self.cfg.dice_cell)
+        else:
+            added = self._added_points(keep, [gone.points])
+            if added is not None:
+                keep.append_points(added, self.cfg.dice_cell)
+        for label, v in gone.votes.items():
+            w = keep.votes.setdefault(label, LabelVote())
+            w.count += v.count
+            w.total_score += v.total_score
+            w.max_score = max(w.max_score, v.max_score)
+            if v.class_id >= 0:
+                w.class_id = v.class_id
+        keep.track_ids = sorted(set(keep.track_ids) | set(gone.track_ids))
+        union = sorted(set(keep.stamps) | set(gone.stamps))
+        complete = keep.n_detections <= len(keep.stamps) and gone.n_detections <= len(gone.stamps)
+        keep.n_detections = len(union) if complete else keep.n_detections + gone.n_detections
+        keep.stamps = union[-STAMP_HISTORY:]
+        keep.first_seen = min(keep.first_seen, gone.first_seen)
+        keep.last_seen = max(keep.last_seen, gone.last_seen)
+        keep.confirmed = keep.confirmed or gone.confirmed
+        keep.refresh_label()
 
     def _match_dynamic(self, ob: _Obs, taken: set) -> Optional[int]:
         ids, dist = self._near(ob.centroid, self.cfg.search_radius)
@@ -456,6 +534,7 @@ class WorldModel:
             # 1. match everything against the map as it was before this frame
             targets: List[Optional[int]] = []
             taken: set = set()
+            bridges: List[Tuple[int, List[int]]] = []
             for ob in prepared:
                 if ob is None:
                     targets.append(None)
@@ -466,7 +545,9 @@ class WorldModel:
                     if oid is not None:
                         taken.add(oid)
                 else:
-                    oid = self._reidentify(ob)
+                    oid, others = self._reidentify(ob)
+                    if others:
+                        bridges.append((oid, others))
                 targets.append(oid)
             # 2. apply: merges grouped per object, replacements, then inserts
             groups: Dict[int, List[_Obs]] = collections.OrderedDict()
@@ -490,17 +571,34 @@ class WorldModel:
                             obj.append_points(added, self.cfg.dice_cell)
                     result.merged.append(oid)
                 self._observe(obj, obs)
+            # 3. fragments that one view connects become one object (the one seen most)
+            alias: Dict[int, int] = {}
+            for oid, others in bridges:
+                for other in others:
+                    a, b = alias.get(oid, oid), alias.get(other, other)
+                    if a == b or a not in self._objects or b not in self._objects:
+                        continue
+                    keep, gone = self._objects[a], self._objects[b]
+                    if (gone.n_detections, -gone.id) > (keep.n_detections, -keep.id):
+                        keep, gone = gone, keep
+                    self._fuse(keep, gone)
+                    del self._objects[gone.id]
+                    result.fused.append(gone.id)
+                    for k, v in list(alias.items()):
+                        if v == gone.id:
+                            alias[k] = keep.id
+                    alias[gone.id] = keep.id
             for i, (ob, oid) in enumerate(zip(prepared, targets)):
                 if ob is None:
                     result.assigned.append(None)
                 elif oid is not None:
-                    result.assigned.append(oid)
+                    result.assigned.append(alias.get(oid, oid))
                 else:
                     obj = self._new_object(ob)
                     self._objects[obj.id] = obj
                     result.inserted.append(obj.id)
                     result.assigned.append(obj.id)
-            if groups or result.inserted:
+            if groups or result.inserted or result.fused:
                 self._rebuild_tree()
         return result
 
