@@ -182,6 +182,36 @@ class MappingTest(unittest.TestCase):
         self.assertIsNotNone(out, 'the node stopped mapping after bad frames')
         self.check_world_points(out.objects[0], 300, 200, 60, 60)
 
+    def test_2_5_burst_newest_wins(self):
+        with self.cv:
+            self.received = type(self).received = []
+        insts = [box(20 + 120 * i, 100, 110, 200, 'chair', 10 + i) for i in range(5)]
+        stamps = [102.0 + 0.01 * i for i in range(20)]
+        for t in stamps:  # far faster than the node maps them
+            self.pub.publish(frame(t, insts))
+        last = self.send(frame(102.5, insts))
+        self.assertIsNotNone(last, 'the newest frame of a burst was not mapped')
+        self.assertEqual(len(last.objects), 5)
+        time.sleep(1.0)
+        with self.cv:
+            got = [m.header.stamp.to_sec() for m in self.received]
+        self.assertLess(len(got), len(stamps) + 1, 'no frame was dropped in a burst')
+        self.assertEqual(got, sorted(got))
+        # every frame the node received was either published or counted as dropped
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            with self.cv:
+                d = dict(self.diag)
+            n = {k: int(d.get(k, -1)) for k in ('frames_received', 'frames_published',
+                                                 'frames_dropped_busy', 'frames_dropped_bad_input',
+                                                 'frames_dropped_no_transform')}
+            if n['frames_received'] == n['frames_published'] + n['frames_dropped_busy'] \
+                    + n['frames_dropped_bad_input'] + n['frames_dropped_no_transform'] \
+                    and n['frames_dropped_busy'] >= 1:
+                return
+            time.sleep(0.2)
+        self.fail('frame counters do not add up after a burst: %s' % n)
+
     def test_3_bag_loop(self):
         # a moving camera (dynamic tf) before the loop
         before = frame(self.clock.now() - 0.3, [box(200, 150, 80, 80, 'book', 4)],
