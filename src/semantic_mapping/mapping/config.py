@@ -29,7 +29,7 @@ class MappingConfig:
             the thesis). A 0.03 m voxel spans 6-17 pixels at 1-3 m (fx ~ 585), so 2 quarters
             projection and voxelization work and loses only voxels that few pixels reached
             (boundaries, thin parts): 6-18 % fewer per object in bench/bench_mapping.py, which
-            later frames fill in the world model; frame time 16 -> 10 ms there.
+            later frames fill in the world model; frames ~1.6x faster there.
         min_score: detections with a lower score are skipped (counted).
         box: oriented box of each object: ``minimal`` (Open3D's minimal oriented box, thesis
             4.4), ``pca`` (principal axes, cheaper) or ``none`` (empty box; the world node
