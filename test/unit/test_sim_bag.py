@@ -52,3 +52,29 @@ def test_bag_messages_decode(tmp_path):
     assert depth.encoding == '16UC1' and depth.header.frame_id == 'camera_color_optical_frame'
     tf = got['/tf_static'].transforms[0]
     assert (tf.header.frame_id, tf.child_frame_id) == ('camera_link', 'camera_color_optical_frame')
+
+
+def test_make_sim_bag_cli_writes_bag_and_ground_truth_and_caches(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    root = os.path.join(os.path.dirname(__file__), '..', '..')
+    cfg = tmp_path / 'sim.yaml'
+    cfg.write_text('width: 96\nheight: 72\nfx: 92.0\nfy: 92.0\ncx: 47.5\ncy: 35.5\n')
+    out = tmp_path / 'lab.bag'
+    cmd = [sys.executable, os.path.join(root, 'tools', 'make_sim_bag'), '--config', str(cfg),
+           '--seconds', '0.2', '--out', str(out), '--gt-every', '2', '--noise-set', 'colour_sigma=0']
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert first.returncode == 0, first.stderr
+    assert '6 frames' in first.stdout
+    gt = tmp_path / 'lab_gt'
+    for name in ('labels.json', '_classes.json', 'scene.ply', 'objects.json', 'trajectory.txt'):
+        assert (gt / name).exists(), name
+    assert len(json.loads((gt / 'labels.json').read_text())['objects']) == 30
+    with rosbag.Bag(str(out)) as bag:
+        assert bag.get_message_count('/camera/color/image_raw') == 6
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert again.returncode == 0 and 'up to date' in again.stdout
+    bad = subprocess.run(cmd[:-1] + ['nope=1'], capture_output=True, text=True, timeout=60)
+    assert bad.returncode != 0 and 'unknown noise parameter' in bad.stderr

@@ -47,7 +47,8 @@ class Renderer:
         n = 0
         for mesh, value in meshes:
             gid = self._add(mesh)
-            assert gid == len(values), 'Open3D assigned geometry ids out of order'
+            if gid != len(values):
+                raise RuntimeError('Open3D assigned geometry id %d, expected %d' % (gid, len(values)))
             values.append(value)
             offsets.append(n)
             colours.append(mesh.colours)
