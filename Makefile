@@ -16,7 +16,7 @@ export SEMANTIC_MAPPING_SHARED ?= $(SHARED)
 APT_PKGS := ros-core rosbash rosout catkin ros-message-generation ros-message-runtime \
 	python3-rospy python3-roslaunch python3-rostest python3-rosbag python3-rosunit \
 	librostest-dev python3-rosnode python3-rosservice python3-rostopic python3-rosmsg python3-rosgraph \
-	python3-message-filters python3-tf2-ros python3-tf2-msgs \
+	python3-message-filters python3-tf2-ros python3-tf2-msgs tf2-tools \
 	ros-std-msgs ros-std-srvs ros-sensor-msgs ros-geometry-msgs ros-visualization-msgs \
 	ros-diagnostic-msgs \
 	python3-std-msgs python3-std-srvs python3-sensor-msgs python3-geometry-msgs \

@@ -14,5 +14,7 @@ set --
 # shellcheck disable=SC1091
 source "$root/.ws/devel/setup.bash"
 export VIRTUAL_ENV="$root/.venv"
+# the shared test data and model (launch files default to it); keep a caller's choice
+export SEMANTIC_MAPPING_SHARED="${SEMANTIC_MAPPING_SHARED:-$(cd "$root/.." && pwd)/shared}"
 export PATH="$root/.venv/bin:$PATH"
 exec "${cmd[@]}"

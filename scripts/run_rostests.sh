@@ -15,7 +15,7 @@ passed=0; failed=0; failures=()
 for t in "${tests[@]}"; do
   name="$(basename "$t" .test)"
   start=$(date +%s)
-  if rostest --text semantic_mapping "$(basename "$t")" > "$tmp/$name.out" 2>&1; then
+  if rostest semantic_mapping "$(basename "$t")" > "$tmp/$name.out" 2>&1; then
     passed=$((passed + 1)); echo "rostest $name: ok ($(( $(date +%s) - start )) s)"
   else
     failed=$((failed + 1)); failures+=("$name")

@@ -25,7 +25,7 @@ class StatsPublisher:
         self._name = rospy.get_name()
         self._log_every = float(log_every)
         self._last_log = rospy.Time(0)
-        self._timer = rospy.Timer(rospy.Duration(max(period, 0.05)), self._tick) if period > 0 \
+        self._timer = rospy.Timer(rospy.Duration(max(period, 0.05)), self._tick, reset=True) if period > 0 \
             else None
 
     def status(self) -> DiagnosticStatus:
