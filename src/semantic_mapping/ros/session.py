@@ -14,6 +14,7 @@ import socket
 import subprocess
 import tempfile
 import time
+import uuid
 import xmlrpc.client
 from typing import Dict, List, Optional, Sequence
 
@@ -80,6 +81,8 @@ class RosSession:
                 time.sleep(0.1)
         else:
             raise RuntimeError('rosmaster did not answer on %s within %.0f s' % (self.uri, timeout))
+        # roscore sets /run_id; ``roslaunch --wait`` polls for it without end until it exists.
+        proxy.setParam('/semantic_mapping_session', '/run_id', str(uuid.uuid1()))
         # rosout collects the nodes' log messages, as roscore would start it.
         self.popen(['rosrun', 'rosout', 'rosout', '__name:=rosout'], log_name='rosout')
 
