@@ -27,3 +27,15 @@ tracker:                      # ByteTrack (defaults of the paper's reference cod
   class_aware: true           # a track only matches detections of its own class
   track_buffer: 30            # frames a lost track is kept (at frame_rate)
   frame_rate: 30.0            # Hz, scales track_buffer
+ground_truth:                 # backend ground_truth: detector-like imperfections (all 0 = exact)
+  seed: 0                     # seed of the backend's random generator
+  mask_dilation_px: 0         # grow (> 0) or shrink (< 0) every mask, pixels
+  boundary_jitter: 0.0        # probability that a mask boundary pixel flips
+  miss_prob: 0.0              # probability that an instance is missed in a frame
+  false_positive_rate: 0.0    # expected new false positives per frame
+  false_positive_frames: 5    # frames a false positive lives
+  confusion_prob: 0.0         # probability of a look-alike class
+  score_mean: 1.0             # scores ~ N(mean, std) clipped to [score_min, 1]
+  score_std: 0.0
+  score_min: 0.3
+  min_pixels: 1               # drop instances with fewer visible pixels

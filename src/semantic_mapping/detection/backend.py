@@ -99,6 +99,6 @@ def make_backend(cfg: DetectionConfig, stats: Optional[StageStats] = None) -> Ba
     if cfg.backend == 'onnx':
         return OnnxBackend(cfg, stats)
     if cfg.backend == 'ground_truth':
-        from semantic_mapping.detection.ground_truth import GroundTruthBackend, GroundTruthConfig
-        return GroundTruthBackend(getattr(cfg, 'ground_truth', None) or GroundTruthConfig(), stats)
-    raise ValueError("unknown detection backend %r; known: 'onnx'" % cfg.backend)
+        from semantic_mapping.detection.ground_truth import GroundTruthBackend
+        return GroundTruthBackend(cfg.ground_truth, stats)
+    raise ValueError("unknown detection backend %r; known: 'onnx', 'ground_truth'" % cfg.backend)

@@ -15,6 +15,7 @@ import numpy as np
 from scipy import ndimage
 
 from semantic_mapping.detection.backend import Backend
+from semantic_mapping.detection.config import GroundTruthConfig  # noqa: F401 (re-exported)
 from semantic_mapping.sim.coco import COCO_IDS, COCO_NAMES, INSTANCE_FACTOR
 from semantic_mapping.timing import StageStats
 from semantic_mapping.types import Instance
@@ -26,46 +27,6 @@ LOOK_ALIKES: Dict[str, List[str]] = {
     'bottle': ['cup', 'vase'], 'tv': ['laptop'], 'laptop': ['tv', 'keyboard'],
     'keyboard': ['laptop', 'remote'], 'book': ['laptop'], 'potted plant': ['vase'],
 }
-
-
-@dataclasses.dataclass
-class GroundTruthConfig:
-    """Imperfections of the ground-truth backend (all 0 = exact ground truth).
-
-    Attributes:
-        seed: seed of the backend's random generator (one sequence per node run).
-        mask_dilation_px: grow (> 0) or shrink (< 0) every mask by this many pixels.
-        boundary_jitter: probability that a pixel on the mask boundary flips (0..1).
-        miss_prob: probability that an instance is not detected in a frame (0..1).
-        false_positive_rate: expected new false positives per frame.
-        false_positive_frames: frames a false positive lives (it drifts a little each frame).
-        confusion_prob: probability that an instance gets a look-alike class (0..1).
-        score_mean, score_std: scores ~ N(mean, std) clipped to [score_min, 1]; std 0 and mean
-            1 give 1.0.
-        score_min: lowest score produced.
-        min_pixels: instances with fewer visible pixels are dropped (partial views at the edge).
-    """
-
-    seed: int = 0
-    mask_dilation_px: int = 0
-    boundary_jitter: float = 0.0
-    miss_prob: float = 0.0
-    false_positive_rate: float = 0.0
-    false_positive_frames: int = 5
-    confusion_prob: float = 0.0
-    score_mean: float = 1.0
-    score_std: float = 0.0
-    score_min: float = 0.3
-    min_pixels: int = 1
-
-    def __post_init__(self) -> None:
-        for name in ('boundary_jitter', 'miss_prob', 'confusion_prob', 'score_mean', 'score_min'):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError('ground_truth.%s must be in [0, 1], got %r' % (name, v))
-        if self.false_positive_rate < 0 or self.score_std < 0 or self.false_positive_frames < 1:
-            raise ValueError('ground_truth: false_positive_rate and score_std must be >= 0, '
-                             'false_positive_frames >= 1')
 
 
 def instances_from_mask(instance_mask: np.ndarray, min_pixels: int = 1) -> List[Instance]:
