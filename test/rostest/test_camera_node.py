@@ -75,7 +75,8 @@ class CameraNodeTest(unittest.TestCase):
             self.assertTrue((vals[vals > 0] // 1000 >= 1).all())
         stamp = msgs[COLOR][-2].header.stamp
         T = self.buf.lookup_transform('map', 'camera_color_optical_frame', stamp, rospy.Duration(5.0))
-        self.assertEqual(T.header.stamp, stamp)
+        # tf2's Python binding hands the stamp back through a float: equal within a microsecond
+        self.assertLess(abs((T.header.stamp - stamp).to_sec()), 1e-6)
 
 
 if __name__ == '__main__':
