@@ -237,13 +237,8 @@ class MappingTest(unittest.TestCase):
     def test_4_diagnostics_survive_the_time_jump(self):
         # runs after test_3's jump back: the counters must still be published and count it
         with self.cv:
-            self.diag = {}
-        try:
-            self.counter('tf_resets', 1, timeout=10.0)
-        except AssertionError:
-            self.fail('no /diagnostics from /mapping after ROS time jumped back: the rospy.Timer '
-                      'of semantic_mapping.ros.diagnostics.StatsPublisher dies with '
-                      'ROSTimeMovedBackwardsException; it needs rospy.Timer(..., reset=True)')
+            type(self).diag = {}  # the class attribute _on_diag fills, not an instance shadow
+        self.counter('tf_resets', 1, timeout=10.0)
 
 
 if __name__ == '__main__':
