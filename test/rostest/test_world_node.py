@@ -128,10 +128,12 @@ class WorldNodeTest(unittest.TestCase):
         self.assertEqual([o['label'] for o in parsed(text)['objects']], ['dining table'])
 
         for radius in ('.nan', '-1.0'):
-            rc, text = rosservice('/world/query_objects', '{center: {x: 0, y: 0, z: 0}, radius: %s}'
-                                  % radius, check=False)
-            self.assertNotEqual(rc, 0)
-            self.assertIn('radius must be a positive number', text)
+            _, text = rosservice('/world/query_objects', '{center: {x: 0, y: 0, z: 0}, radius: %s}'
+                                 % radius)
+            answer = parsed(text)
+            self.assertFalse(answer['success'])
+            self.assertEqual(answer['objects'], [])
+            self.assertIn('radius must be a positive number', answer['message'])
 
         _, text = rosservice('/world/remove_objects', '{ids: [999]}')
         self.assertEqual(parsed(text)['not_found'], [999])

@@ -12,8 +12,7 @@ Topics (private names; ``launch/world.launch`` remaps ``~observations`` to ``/ob
 Services: ``~remove_objects``, ``~query_objects``, ``~get_all_objects``, ``~clean_up``,
 ``~save_map``, ``~load_map`` (``semantic_mapping/srv``). A bad request (NaN or non-positive
 radius, a path outside ``~map_dir``, a broken map file) is answered with the reason and leaves
-the map unchanged: Query answers with a service error (``rospy.ServiceException``) because its
-response has no message field; Save/Load answer ``success: false`` and a message; Remove lists
+the map unchanged: Query, Save and Load answer ``success: false`` and a message; Remove lists
 unknown IDs in ``not_found``.
 
 A clean-up thread runs every ``~cleanup_period`` seconds (wall time; the rules compare
@@ -187,9 +186,11 @@ class WorldNode:
                 found = self.model.query((c.x, c.y, c.z), req.radius, req.label,
                                          req.confirmed_only)
         except ValueError as exc:
-            raise rospy.ServiceException('%s; nothing was changed' % exc)
+            rospy.logwarn_throttle(5.0, '%s: refused query_objects: %s', self.name, exc)
+            return QueryObjectsResponse(objects=[], success=False,
+                                        message='%s; nothing was changed' % exc)
         return QueryObjectsResponse(objects=[conversions.object_to_msg(o, req.include_clouds)
-                                             for o in found])
+                                             for o in found], success=True, message='')
 
     def _srv_get_all(self, req) -> GetAllObjectsResponse:
         with self.stats.time('get_all'):
