@@ -23,15 +23,15 @@ import argparse
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
 from typing import List, Optional, Sequence
 
-ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, 'src'))
+from semantic_mapping.ros.session import RosSession
 
-from semantic_mapping.ros.session import RosSession  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
 
 OUT = os.path.join(ROOT, 'demo_output')
 README_BEGIN = '<!-- demo results: begin (written by scripts/demo.py --update-readme) -->'
@@ -141,6 +141,9 @@ def describe(o) -> str:
 def run_live(bag: str, launch_args: List[str], rate: float, map_dir: str, timeout: float,
              keep_logs: bool, query_center, query_label: str) -> int:
     """Master, pipeline, bag replay, save and query. Returns the number of confirmed objects."""
+    if os.path.isdir(map_dir):      # the world node would load the previous run's map
+        shutil.rmtree(map_dir)
+    os.makedirs(map_dir)
     with RosSession(keep_logs=keep_logs) as ros:
         log('ROS master on %s (ROS_HOME %s)' % (ros.uri, ros.home))
         args = ['use_sim_time:=true', 'map_dir:=%s' % map_dir] + launch_args
@@ -247,19 +250,70 @@ def topdown(map_dir: str, path: str, title: str) -> str:
     return path
 
 
-def update_readme(report_md: str, extra: str) -> None:
-    """Replace the README's generated results section with the report (between markers)."""
+def compare_maps(live_dir: str, offline_dir: str, tolerance: float = 0.3) -> str:
+    """Markdown: the live and the offline map side by side. Objects correspond when they have
+    the same label and their centroids are within ``tolerance`` metres (nearest first, one to
+    one); for each pair the centroid distance and the 3D Dice of the clouds (5 cm cells)."""
+    import numpy as np
+    from semantic_mapping import occupancy
+    from semantic_mapping.world import load_map
+    live, off = load_map(live_dir), load_map(offline_dir)
+    pairs = sorted((float(np.linalg.norm(a.centroid - b.centroid)), i, j)
+                   for i, a in enumerate(live) for j, b in enumerate(off) if a.label == b.label)
+    used_a, used_b, matched = set(), set(), []
+    for d, i, j in pairs:
+        if d <= tolerance and i not in used_a and j not in used_b:
+            used_a.add(i)
+            used_b.add(j)
+            matched.append((live[i], off[j], d,
+                            occupancy.dice(live[i].points, off[j].points, 0.05)))
+    lines = ['| | live | offline |', '|---|---:|---:|',
+             '| objects | %d | %d |' % (len(live), len(off)),
+             '| confirmed | %d | %d |' % (sum(o.confirmed for o in live),
+                                           sum(o.confirmed for o in off)),
+             '| observations merged (sum of n_detections) | %d | %d |'
+             % (sum(o.n_detections for o in live), sum(o.n_detections for o in off)),
+             '', '%d objects correspond (same label, centroids within %.2f m); centroid distance '
+             'median %.3f m, max %.3f m; Dice of the clouds median %.2f, min %.2f.'
+             % (len(matched), tolerance,
+                float(np.median([m[2] for m in matched])) if matched else float('nan'),
+                max([m[2] for m in matched], default=float('nan')),
+                float(np.median([m[3] for m in matched])) if matched else float('nan'),
+                min([m[3] for m in matched], default=float('nan')))]
+    only_live = [o for i, o in enumerate(live) if i not in used_a]
+    only_off = [o for j, o in enumerate(off) if j not in used_b]
+    for name, objs in (('only in the live map', only_live), ('only in the offline map', only_off)):
+        lines.append('%s: %s' % (name, ', '.join('%s #%d at (%.2f, %.2f), %d points'
+                                                   % (o.label, o.id, o.centroid[0], o.centroid[1],
+                                                      len(o.points)) for o in objs) or 'none'))
+    return '\n'.join(lines) + '\n'
+
+
+def run_offline(bag: str, out_dir: str) -> None:
+    """tools/offline_mapper on the same bag with the ground-truth detector."""
+    log('offline_mapper on the same bag (every frame, no master)')
+    tool('offline_mapper', ['--bag', bag, '--out', out_dir, '--detector', 'ground_truth'],
+         timeout=1800)
+
+
+def update_readme(report_md: str, intro: str, appendix: str) -> None:
+    """Replace the README's generated results section (between the markers) with ``intro``,
+    the evaluation report without its plots, and ``appendix``."""
     readme = os.path.join(ROOT, 'README.md')
     text = open(readme, encoding='utf-8').read()
     if README_BEGIN not in text or README_END not in text:
         log('README.md has no demo results markers; not updated')
         return
     body = open(report_md, encoding='utf-8').read()
-    body = re.sub(r'^# .*\n', '', body, count=1).replace('\n## ', '\n#### ')
-    body = re.sub(r'!\[[^\]]*\]\([^)]*\)\n?', '', body)
+    body = re.sub(r'^# .*\n', '', body, count=1)
+    body = body.split('\n## Plots', 1)[0].replace('\n## ', '\n#### ')
+    body = body.replace(ROOT + os.sep, '')
     head, rest = text.split(README_BEGIN, 1)
     _, tail = rest.split(README_END, 1)
-    new = '%s%s\n%s\n%s\n%s%s' % (head, README_BEGIN, extra.strip(), body.strip(), README_END, tail)
+    parts = [intro.strip(), body.strip(), appendix.strip(),
+             'Plots: `demo_output/report/*.png` after `make demo`.']
+    new = '%s%s\n%s\n%s%s' % (head, README_BEGIN, '\n\n'.join(p for p in parts if p),
+                              README_END, tail)
     with open(readme, 'w', encoding='utf-8') as f:
         f.write(new)
     log('README.md results section updated')
@@ -279,6 +333,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument('--rate', type=float, default=0.0,
                     help='rosbag play rate (0 = 0.25 for the simulator, 0.1 for --model)')
     ap.add_argument('--keep-logs', action='store_true', help='keep ROS_HOME and the node logs')
+    ap.add_argument('--compare-offline', action='store_true',
+                    help='also map the bag with tools/offline_mapper and compare the two maps')
     ap.add_argument('--update-readme', action='store_true',
                     help="write the evaluation into README.md's demo results section")
     args = ap.parse_args(argv)
@@ -311,6 +367,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             log('evaluating %s against %s' % (os.path.relpath(map_dir, ROOT),
                                               os.path.relpath(gt_dir, ROOT)))
             summary = evaluate(map_dir, gt_dir, report_dir)
+            extra = ''
+            if args.compare_offline:
+                off_dir = os.path.join(OUT, 'offline_map')
+                run_offline(bag, off_dir)
+                print('\n== offline map')
+                off = evaluate(off_dir, gt_dir, os.path.join(OUT, 'offline_report'))
+                table = compare_maps(map_dir, off_dir)
+                extra = ('\n#### Live pipeline vs offline_mapper on the same bag\n\n%s\n'
+                         'offline map at tau = 0.4: mAP %.3f, mLP %.3f (live: %.3f, %.3f)\n'
+                         % (table, off['mAP'], off['mLP'], summary['mAP'], summary['mLP']))
+                print(extra)
+                with open(os.path.join(report_dir, 'live_vs_offline.md'), 'w') as f:
+                    f.write(extra)
             with open(os.path.join(report_dir, 'demo.json'), 'w') as f:
                 json.dump({'bag': os.path.relpath(bag, ROOT), 'play_rate': rate,
                            'confirmed_objects': n, 'mAP@0.4': summary['mAP'],
@@ -318,8 +387,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if args.update_readme:
                 update_readme(summary['report'],
                               'Lab scene, %g s at %g Hz, noise `realsense`, ground-truth detector, '
-                              'live pipeline (`rosbag play --clock -r %g`).\n'
-                              % (args.seconds, args.sim_rate, rate))
+                              'live pipeline (`rosbag play --clock -r %g`), %s.'
+                              % (args.seconds, args.sim_rate, rate, time.strftime('%Y-%m-%d')),
+                              extra)
     except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
         print('demo FAILED: %s' % exc, file=sys.stderr)
         return 1
