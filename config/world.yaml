@@ -10,6 +10,7 @@ dice_neighbourhood: 2         # cells around the view that count as the part it 
 dice_tolerance: 1             # cells of tolerance for a shared cell (local; 0 = same cell)
 track_gap: 2.0                # s, a view goes to the object with its track ID seen this recently; 0 = off
 fuse_fragments: true          # objects of one label that a single view matches are fused
+support_ratio: 0.1            # reported clouds leave out cells seen in < this x the frames of their best neighbour
 # Merged clouds are voxelized and cleaned like the mapping node's (thesis 4.1.3, 4.2)
 cleaning:
   voxel_size: 0.03            # m, 0 = off

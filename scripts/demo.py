@@ -37,8 +37,9 @@ OUT = os.path.join(ROOT, 'demo_output')
 README_BEGIN = '<!-- demo results: begin (written by scripts/demo.py --update-readme) -->'
 README_END = '<!-- demo results: end -->'
 
-#: the default recording: the lab scene, default seed and noise (config/sim.yaml), 20 s at 30 Hz
-DEFAULT_SECONDS = 20.0
+#: the default recording: the lab scene, default seed and noise (config/sim.yaml), 40 s at 30 Hz
+#: (one loop of the camera's path: every object is seen)
+DEFAULT_SECONDS = 40.0
 
 
 def log(msg: str) -> None:
@@ -331,7 +332,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help='length of the simulator recording')
     ap.add_argument('--sim-rate', type=float, default=30.0, help='simulator frame rate (Hz)')
     ap.add_argument('--rate', type=float, default=0.0,
-                    help='rosbag play rate (0 = 0.25 for the simulator, 0.1 for --model)')
+                    help='rosbag play rate (0 = 0.5 for the simulator, 0.1 for --model)')
     ap.add_argument('--keep-logs', action='store_true', help='keep ROS_HOME and the node logs')
     ap.add_argument('--compare-offline', action='store_true',
                     help='also map the bag with tools/offline_mapper and compare the two maps')
@@ -360,7 +361,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             log('%d confirmed objects; top-down picture: %s' % (n, os.path.relpath(path, ROOT)))
         else:
             bag, gt_dir = sim_bag(args.seconds, args.sim_rate)
-            rate = args.rate or 0.25
+            rate = args.rate or 0.5
             n = run_live(bag, ['backend:=ground_truth'], rate, map_dir, timeout=540,
                          keep_logs=args.keep_logs, query_center=(0.0, 0.0, 0.0),
                          query_label='chair')

@@ -90,3 +90,25 @@ def test_a_view_matching_two_fragments_fuses_them():
     thesis.update([obs(BACK, track_id=2)], stamp=1.0)
     thesis.update([obs(FULL, track_id=3)], stamp=2.0)
     assert len(thesis) == 2
+
+
+def test_reported_cloud_leaves_out_rarely_seen_cells_beside_the_surface():
+    plane = np.stack(np.meshgrid(np.arange(0, 0.6, 0.02), np.arange(0, 0.6, 0.02),
+                                 indexing='ij'), -1).reshape(-1, 2)
+    surface = np.column_stack([plane, np.full(len(plane), 0.51)]).astype(np.float32)
+    w = WorldModel(WorldConfig())
+    off = WorldModel(WorldConfig(support_ratio=0.0))
+    for i in range(20):
+        view = surface.copy()
+        if i == 7:      # one noisy frame: a patch a cell above the surface
+            patch = surface[(surface[:, 0] < 0.2) & (surface[:, 1] < 0.2)]
+            view = np.concatenate([view, patch + [0, 0, 0.06]])
+        for m in (w, off):
+            m.update([obs(view, track_id=1)], stamp=0.1 * i)
+    (o,) = w.get_all()
+    (o_all,) = off.get_all()
+    assert o_all.points[:, 2].max() > 0.55                      # stored and, off, reported
+    assert o.points[:, 2].max() < 0.55                          # the stray cell is left out
+    assert len(o.points) >= len(surface) * 0.9
+    saved = w.objects()[0]                                      # saved maps report the same
+    assert saved.points.shape == o.points.shape

@@ -35,6 +35,9 @@ class WorldConfig:
             0 = track IDs are not used for re-identification.
         fuse_fragments: when one observation matches several objects of its label, they are
             fused into one (fragments of one object that this view connects).
+        support_ratio: the reported cloud (services, saved maps) leaves out the points in
+            ``dice_cell`` cells seen in fewer frames than this fraction of the most-seen
+            neighbouring cell (depth noise beside the surface); 0 = every stored point.
         cleaning: how a merged cloud is voxelized and cleaned (as the mapping node does).
         merge_mode: ``incremental``: only the part of a new observation farther than one voxel
             from the object's cloud is voxelized and cleaned (with the stored points around it)
@@ -66,6 +69,7 @@ class WorldConfig:
     dice_tolerance: int = 1
     track_gap: float = 2.0
     fuse_fragments: bool = True
+    support_ratio: float = 0.1
     cleaning: CloudFilterConfig = dataclasses.field(
         default_factory=lambda: CloudFilterConfig(min_points=20))
     merge_mode: str = 'incremental'
@@ -107,6 +111,8 @@ class WorldConfig:
             raise ValueError('dice_neighbourhood and dice_tolerance must be >= 0 cells, got %r '
                              'and %r' % (self.dice_neighbourhood, self.dice_tolerance))
         non_negative('track_gap')
+        if not 0.0 <= self.support_ratio <= 1.0:
+            raise ValueError('support_ratio must lie in [0, 1], got %r' % self.support_ratio)
         if self.merge_mode not in ('incremental', 'full'):
             raise ValueError("merge_mode must be 'incremental' or 'full', got %r" % self.merge_mode)
         if self.confirm_detections < 1:

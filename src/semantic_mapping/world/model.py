@@ -130,6 +130,10 @@ class MappedObject:
         keys: occupancy-grid keys of ``points`` for the Dice (derived, not saved).
         hull: convex-hull vertices of ``points`` when known (derived, not saved), so a merge
             recomputes the box from the hull and the added points only.
+        support_keys, support: occupancy cells (``dice_cell``) the observations covered and in
+            how many frames each (derived, not saved; a loaded object starts with every cell
+            seen ``n_detections`` times). See :meth:`WorldModel.reported_points`.
+        reported: the cloud the map reports (cached; None = to be computed).
     """
 
     id: int
@@ -151,6 +155,23 @@ class MappedObject:
     frame_id: str = 'map'
     keys: np.ndarray = dataclasses.field(default=None, repr=False, compare=False)  # type: ignore
     hull: Optional[np.ndarray] = dataclasses.field(default=None, repr=False, compare=False)
+    support_keys: Optional[np.ndarray] = dataclasses.field(default=None, repr=False,
+                                                           compare=False)
+    support: Optional[np.ndarray] = dataclasses.field(default=None, repr=False, compare=False)
+    reported: Optional[np.ndarray] = dataclasses.field(default=None, repr=False, compare=False)
+
+    def add_support(self, keys: np.ndarray, count: int = 1) -> None:
+        """Count the sorted unique cell ``keys`` as seen ``count`` more times."""
+        keys = np.asarray(keys, dtype=np.int64)
+        if self.support_keys is None or self.support_keys.size == 0:
+            self.support_keys, self.support = keys.copy(), np.full(keys.size, count, np.int64)
+        else:
+            u = np.union1d(self.support_keys, keys)
+            c = np.zeros(u.size, np.int64)
+            c[np.searchsorted(u, self.support_keys)] += self.support
+            c[np.searchsorted(u, keys)] += count
+            self.support_keys, self.support = u, c
+        self.reported = None
 
     def refresh_label(self) -> None:
         """Recompute ``label``, ``class_id`` and ``score`` from ``votes``."""
@@ -168,6 +189,7 @@ class MappedObject:
         self.keys = _readonly(occupancy.voxel_keys(pts, cell))
         self.box = box if _valid_box(box) else oriented_box(pts)
         self.hull = None
+        self.reported = None
 
     def append_points(self, added: np.ndarray, cell: float) -> None:
         """Add (M, 3) points to the cloud; update centroid, keys and box incrementally.
@@ -194,6 +216,7 @@ class MappedObject:
         self.points = _readonly(merged)
         self.keys = _readonly(np.union1d(self.keys, occupancy.voxel_keys(added, cell)))
         self.box, self.hull = box, hull
+        self.reported = None
 
     def nbytes(self) -> int:
         """Bytes held by the arrays of this object (points and keys)."""
@@ -215,7 +238,9 @@ class MappedObject:
             self, centroid=self.centroid.copy(),
             box=OrientedBox(self.box.center.copy(), self.box.R.copy(), self.box.extent.copy()),
             votes={k: dataclasses.replace(v) for k, v in self.votes.items()},
-            track_ids=list(self.track_ids), stamps=list(self.stamps))
+            track_ids=list(self.track_ids), stamps=list(self.stamps),
+            support_keys=None if self.support_keys is None else self.support_keys.copy(),
+            support=None if self.support is None else self.support.copy())
 
 
 @dataclasses.dataclass
@@ -417,6 +442,9 @@ class WorldModel:
             w.max_score = max(w.max_score, v.max_score)
             if v.class_id >= 0:
                 w.class_id = v.class_id
+        if gone.support_keys is not None:
+            keep.add_support(gone.support_keys, 0)
+            keep.support[np.searchsorted(keep.support_keys, gone.support_keys)] += gone.support
         keep.track_ids = sorted(set(keep.track_ids) | set(gone.track_ids))
         union = sorted(set(keep.stamps) | set(gone.stamps))
         complete = keep.n_detections <= len(keep.stamps) and gone.n_detections <= len(gone.stamps)
@@ -452,6 +480,8 @@ class WorldModel:
         if not obj.stamps or t != obj.stamps[-1]:
             obj.n_detections += 1
             obj.stamps = (obj.stamps + [t])[-STAMP_HISTORY:]
+            obj.add_support(obs[0].keys if len(obs) == 1
+                            else np.unique(np.concatenate([ob.keys for ob in obs])))
         obj.last_seen = max(obj.last_seen, t)
         obj.first_seen = min(obj.first_seen, t)
         n = self.cfg.confirm_detections
@@ -559,6 +589,7 @@ class WorldModel:
                 if obj.dynamic:
                     ob = obs[-1]
                     obj.set_points(ob.points, ob.rec.box, self.cfg.dice_cell)
+                    obj.support_keys = obj.support = None
                     result.replaced.append(oid)
                 else:
                     if self.cfg.merge_mode == 'full' or self.cfg.cleaning.voxel_size <= 0.0:
@@ -603,6 +634,43 @@ class WorldModel:
         return result
 
     # ------------------------------------------------------------------------------ reading
+    def reported_points(self, obj: MappedObject) -> np.ndarray:
+        """The cloud the map reports for ``obj`` (services, saved maps): with
+        ``support_ratio`` > 0, the points in occupancy cells that were seen in fewer frames than
+        ``support_ratio`` x the most-seen cell among their 26 neighbours are left out. Depth
+        noise and flying pixels put a few points beside the surface in some frames; over
+        hundreds of frames they would thicken it, while the surface's own cells are seen in
+        most frames. The stored cloud (re-identification, merging) keeps every point; cells
+        not in the count are kept. Cached until the object changes."""
+        if obj.reported is not None:
+            return obj.reported
+        ratio = self.cfg.support_ratio
+        pts = obj.points
+        if ratio <= 0.0 or obj.support_keys is None or obj.support_keys.size == 0 \
+                or pts.shape[0] == 0:
+            obj.reported = pts
+            return pts
+        u, c = obj.support_keys, obj.support
+        idx = occupancy.unpack_keys(u)
+        best = c.copy()
+        r = np.arange(-1, 2)
+        for off in np.stack(np.meshgrid(r, r, r, indexing='ij'), axis=-1).reshape(-1, 3):
+            k = occupancy.pack_indices(idx + off)
+            pos = np.minimum(np.searchsorted(u, k), u.size - 1)
+            best = np.maximum(best, np.where(u[pos] == k, c[pos], 0))
+        weak = u[c < ratio * best]
+        keep = ~occupancy.contains(weak, occupancy.point_keys(pts, self.cfg.dice_cell))
+        if keep.all() or np.count_nonzero(keep) < self.cfg.cleaning.min_points:
+            obj.reported = pts
+        else:
+            obj.reported = _readonly(np.ascontiguousarray(pts[keep]))
+        return obj.reported
+
+    def _snapshot(self, obj: MappedObject) -> ObjectRecord:
+        rec = obj.to_record()
+        rec.points = self.reported_points(obj)
+        return rec
+
     def query(self, center: Sequence[float], radius: float, label: str = '',
               confirmed_only: bool = False) -> List[ObjectRecord]:
         """Objects whose centroid lies within ``radius`` of ``center``, nearest first.
@@ -638,24 +706,32 @@ class WorldModel:
                     continue
                 if confirmed_only and not obj.confirmed:
                     continue
-                out.append(obj.to_record())
+                out.append(self._snapshot(obj))
             return out
 
     def get_all(self, confirmed_only: bool = False) -> List[ObjectRecord]:
         """Every object (ordered by ID) as a snapshot."""
         with self._lock:
-            return [o.to_record() for _, o in sorted(self._objects.items())
+            return [self._snapshot(o) for _, o in sorted(self._objects.items())
                     if o.confirmed or not confirmed_only]
 
     def get(self, oid: int) -> Optional[ObjectRecord]:
         with self._lock:
             o = self._objects.get(int(oid))
-            return o.to_record() if o is not None else None
+            return self._snapshot(o) if o is not None else None
 
     def objects(self) -> List[MappedObject]:
-        """Independent copies of every object, ordered by ID (for saving or inspection)."""
+        """Independent copies of every object, ordered by ID (for saving or inspection), with
+        the reported cloud (:meth:`reported_points`)."""
         with self._lock:
-            return [o.copy() for _, o in sorted(self._objects.items())]
+            out = []
+            for _, o in sorted(self._objects.items()):
+                c = o.copy()
+                pts = self.reported_points(o)
+                if pts is not o.points:
+                    c.set_points(pts, c.box, self.cfg.dice_cell)
+                out.append(c)
+            return out
 
     def memory_bytes(self) -> int:
         """Bytes held by the stored arrays (points and occupancy keys)."""
@@ -719,6 +795,8 @@ class WorldModel:
             o.dynamic = o.label in self._dynamic if o.label else o.dynamic
             o.frame_id = self.cfg.frame_id
             o.set_points(o.points, o.box, self.cfg.dice_cell)
+            o.support_keys = o.support = None
+            o.add_support(o.keys, max(int(o.n_detections), 1))
             prepared.append(o)
         with self._lock:
             if replace:
