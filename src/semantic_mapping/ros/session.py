@@ -176,25 +176,21 @@ class RosSession:
         Raises:
             TimeoutError: naming the nodes still missing.
         """
-        deadline = time.monotonic() + timeout
-        while True:
-            present = self.nodes()
-            missing = [n for n in names if n not in present]
-            if not missing:
-                return present
-            if time.monotonic() > deadline:
-                raise TimeoutError('nodes not registered after %.0f s: %s (present: %s)'
-                                   % (timeout, ', '.join(missing), ', '.join(present)))
-            time.sleep(0.2)
+        return self._wait_for('nodes registered', names, self.nodes, timeout)
 
     def wait_for_services(self, names: Sequence[str], timeout: float = 30.0) -> List[str]:
+        """Wait until every service in ``names`` is advertised; returns the service list."""
+        return self._wait_for('services advertised', names, self.services, timeout)
+
+    @staticmethod
+    def _wait_for(what: str, names: Sequence[str], present_fn, timeout: float) -> List[str]:
         deadline = time.monotonic() + timeout
         while True:
-            present = self.services()
+            present = present_fn()
             missing = [n for n in names if n not in present]
             if not missing:
                 return present
             if time.monotonic() > deadline:
-                raise TimeoutError('services not advertised after %.0f s: %s'
-                                   % (timeout, ', '.join(missing)))
+                raise TimeoutError('%s after %.0f s: missing %s (present: %s)'
+                                   % (what, timeout, ', '.join(missing), ', '.join(present)))
             time.sleep(0.2)
