@@ -274,7 +274,7 @@ def compare_maps(live_dir: str, offline_dir: str, tolerance: float = 0.3) -> str
                                            sum(o.confirmed for o in off)),
              '| observations merged (sum of n_detections) | %d | %d |'
              % (sum(o.n_detections for o in live), sum(o.n_detections for o in off)),
-             '', '%d objects correspond (same label, centroids within %.2f m); centroid distance '
+             '', '- %d objects correspond (same label, centroids within %.2f m); centroid distance '
              'median %.3f m, max %.3f m; Dice of the clouds median %.2f, min %.2f.'
              % (len(matched), tolerance,
                 float(np.median([m[2] for m in matched])) if matched else float('nan'),
@@ -284,7 +284,7 @@ def compare_maps(live_dir: str, offline_dir: str, tolerance: float = 0.3) -> str
     only_live = [o for i, o in enumerate(live) if i not in used_a]
     only_off = [o for j, o in enumerate(off) if j not in used_b]
     for name, objs in (('only in the live map', only_live), ('only in the offline map', only_off)):
-        lines.append('%s: %s' % (name, ', '.join('%s #%d at (%.2f, %.2f), %d points'
+        lines.append('- %s: %s' % (name, ', '.join('%s #%d at (%.2f, %.2f), %d points'
                                                    % (o.label, o.id, o.centroid[0], o.centroid[1],
                                                       len(o.points)) for o in objs) or 'none'))
     return '\n'.join(lines) + '\n'
