@@ -177,6 +177,10 @@ def run_live(bag: str, launch_args: List[str], rate: float, map_dir: str, timeou
             log('/world/save_map -> success=%s: %s' % (ans.success, ans.message))
             if not ans.success:
                 raise RuntimeError('save_map failed: %s' % ans.message)
+            if query_center is None:      # the middle of what was mapped
+                mapped = nav.get_all(confirmed_only=True)
+                query_center = tuple(round(sum(getattr(o.centroid, k) for o in mapped)
+                                           / max(len(mapped), 1), 1) for k in 'xyz')
             print('\n$ rosservice call /world/query_objects "{center: {x: %.1f, y: %.1f, z: %.1f}, '
                   'radius: 2.0, label: \'%s\', confirmed_only: true, include_clouds: false}"'
                   % (tuple(query_center) + (query_label,)))
@@ -215,35 +219,60 @@ def evaluate(map_dir: str, gt_dir: str, report_dir: str) -> dict:
     return {'mAP': focus.mAP, 'mLP': focus.mLP, 'report': written['markdown']}
 
 
-def topdown(map_dir: str, path: str, title: str) -> str:
-    """Top-down picture of a saved map: each object's points and oriented box, labelled."""
+def camera_up(bag: str) -> "np.ndarray":
+    """The world direction the camera's "up" (-y of the optical frame) points to on average over
+    the bag's /tf: the vertical of a hand-held or robot-mounted recording whose world frame is
+    not z-up (7-Scenes, TUM)."""
+    import numpy as np
+    import rosbag
+    from semantic_mapping.ros.conversions import transform_to_matrix
+    ups = []
+    with rosbag.Bag(bag) as b:
+        for _, msg, _ in b.read_messages(topics=['/tf']):
+            for t in msg.transforms:
+                ups.append(-transform_to_matrix(t.transform)[:3, 1])
+    up = np.mean(ups, axis=0) if ups else np.array([0.0, 0.0, 1.0])
+    return up / np.linalg.norm(up)
+
+
+def topdown(map_dir: str, path: str, title: str, up=None) -> str:
+    """Top-down picture of a saved map (looking along ``-up``, default world z): each object's
+    points and the outline of its oriented box, labelled."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     import numpy as np
+    from scipy.spatial import ConvexHull
     from semantic_mapping.world import load_map
+    e3 = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float) / np.linalg.norm(up)
+    e1 = np.cross(e3, [0.0, 1.0, 0.0] if abs(e3[1]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    basis = np.stack([e1, np.cross(e3, e1)], axis=1)          # (3, 2)
     objs = load_map(map_dir)
     fig, ax = plt.subplots(figsize=(8, 8))
     cmap = plt.get_cmap('tab10')
     labels = sorted({o.label for o in objs})
+    cube = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
     for o in objs:
         col = cmap(labels.index(o.label) % 10)
-        p = np.asarray(o.points)
+        p = np.asarray(o.points, float) @ basis
         ax.scatter(p[:, 0], p[:, 1], s=1.5, color=col, linewidths=0, rasterized=True)
-        R, e = np.asarray(o.box.R), np.asarray(o.box.extent)
-        cube = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-        xy = (np.asarray(o.box.center) + (cube * e / 2.0) @ R.T)[:, :2]
-        hull = xy[np.argsort(np.arctan2(xy[:, 1] - xy[:, 1].mean(), xy[:, 0] - xy[:, 0].mean()))]
-        hull = np.vstack([hull, hull[:1]])
-        ax.plot(hull[:, 0], hull[:, 1], '-', color=col, lw=0.6)
-        ax.text(o.centroid[0], o.centroid[1], '%s #%d' % (o.label, o.id), fontsize=6,
-                ha='center', color='k')
+        corners = (np.asarray(o.box.center) + (cube * np.asarray(o.box.extent) / 2.0)
+                   @ np.asarray(o.box.R).T) @ basis
+        try:
+            ring = corners[ConvexHull(corners).vertices]
+            ring = np.vstack([ring, ring[:1]])
+            ax.plot(ring[:, 0], ring[:, 1], '-', color=col, lw=0.8)
+        except Exception:  # noqa: BLE001 - a degenerate box: no outline
+            pass
+        c = np.asarray(o.centroid) @ basis
+        ax.text(c[0], c[1], '%s #%d' % (o.label, o.id), fontsize=6, ha='center', color='k')
     for i, lab in enumerate(labels):
         ax.plot([], [], 'o', color=cmap(i % 10), label=lab)
     ax.legend(fontsize=7, loc='upper left', bbox_to_anchor=(1.01, 1.0))
     ax.set_aspect('equal', adjustable='datalim')
-    ax.set_xlabel('x (m)')
-    ax.set_ylabel('y (m)')
+    ax.set_xlabel('m')
+    ax.set_ylabel('m')
     ax.set_title(title)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches='tight')
@@ -354,10 +383,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             rate = args.rate or 0.1
             launch = ['backend:=onnx', 'model_path:=%s' % model]
             n = run_live(bag, launch, rate, map_dir, timeout=540, keep_logs=args.keep_logs,
-                         query_center=(0.0, 0.0, 0.0), query_label='')
+                         query_center=None, query_label='chair')
             path = topdown(map_dir, os.path.join(report_dir, 'topdown.png'),
-                           'Map of %s (YOLOv8-seg, top-down)' % os.path.basename(
-                               os.path.normpath(args.frames)))
+                           'Map of %s (YOLOv8-seg), seen from above' % os.path.basename(
+                               os.path.normpath(args.frames)), up=camera_up(bag))
             log('%d confirmed objects; top-down picture: %s' % (n, os.path.relpath(path, ROOT)))
         else:
             bag, gt_dir = sim_bag(args.seconds, args.sim_rate)
