@@ -27,7 +27,7 @@ APT_PKGS := ros-core rosbash rosout catkin ros-message-generation ros-message-ru
 
 PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard msg/*.msg srv/*.srv)
 
-.PHONY: help setup apt venv links build test unit rostest py38 demo bench clean
+.PHONY: help setup apt venv links build test py38 demo bench clean
 
 help:
 	@echo "make demo   - run the pipeline on the built-in data (does set-up first)"
@@ -61,13 +61,13 @@ build: links $(STAMPS)/build
 # The workspace's package directory links each top-level entry of the repository (not the
 # repository itself, which holds .ws and .venv: rosrun/roslaunch would crawl into them).
 WS_PKG    := $(WS)/src/semantic_mapping
-WS_LINKED := $(filter-out out,$(notdir $(wildcard $(ROOT)/*)))
+WS_LINKED := $(filter-out out demo_output,$(notdir $(wildcard $(ROOT)/*)))
 
 links:
 	@mkdir -p $(WS)/src
 	@if [ -L $(WS_PKG) ]; then rm $(WS_PKG); fi
 	@mkdir -p $(WS_PKG)
-	@find $(WS_PKG) -maxdepth 1 -xtype l -delete
+	@for l in $(WS_PKG)/*; do [ -L "$$l" ] || continue; case " $(WS_LINKED) " in *" $$(basename $$l) "*) ;; *) rm "$$l";; esac; done
 	@for e in $(WS_LINKED); do ln -sfn $(ROOT)/$$e $(WS_PKG)/$$e; done
 
 $(STAMPS)/build: $(STAMPS)/venv $(PKG_SOURCES) | links
@@ -88,8 +88,10 @@ py38: venv
 	    src nodes $(wildcard tools) test bench scripts setup.py
 	@echo "python 3.8 compatibility: OK"
 
+# make demo                       simulator lab scene, ground-truth detector, evaluation
+# make demo MODEL=m.onnx FRAMES=dir  the ONNX detector on a real RGB-D folder (7-Scenes / TUM)
 demo: setup
-	$(RUN) $(PY) $(ROOT)/scripts/demo.py
+	$(RUN) $(PY) $(ROOT)/scripts/demo.py $(if $(MODEL),--model $(MODEL)) $(if $(FRAMES),--frames $(FRAMES))
 
 bench: setup
 	$(RUN) $(PY) -m bench
