@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from bench.common import measure, record, write_results  # noqa: E402
+from semantic_mapping import testing  # noqa: E402
 from semantic_mapping.cloud import oriented_box  # noqa: E402
 from semantic_mapping.types import ObjectRecord  # noqa: E402
 from semantic_mapping.world import WorldConfig, WorldModel  # noqa: E402
@@ -36,17 +37,8 @@ FRAME = 5
 
 def view(center, size, sides, rng):
     """Points on the box faces whose outward normal is in ``sides`` (e.g. [(0, +1), (2, +1)])."""
-    size = np.asarray(size, dtype=np.float64)
-    lin = [np.linspace(-s / 2, s / 2, max(int(round(s / STEP)), 1) + 1) for s in size]
-    faces = []
-    for ax, sign in sides:
-        u, v = [i for i in range(3) if i != ax]
-        gu, gv = np.meshgrid(lin[u], lin[v], indexing='ij')
-        f = np.zeros((gu.size, 3))
-        f[:, u], f[:, v], f[:, ax] = gu.ravel(), gv.ravel(), sign * size[ax] / 2
-        faces.append(f)
-    pts = np.vstack(faces) + rng.normal(0.0, 0.004, (sum(len(f) for f in faces), 3))
-    return (pts + center).astype(np.float32)
+    return testing.box_surface(center, size, STEP, sides=sides, noise=0.004, rng=rng,
+                               unique=False)
 
 
 def observation(i, rng, sides):

@@ -17,25 +17,14 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
 from semantic_mapping.msg import ObjectArray
+from semantic_mapping import testing
 from semantic_mapping.ros import conversions
 from semantic_mapping.srv import GetAllObjects, LoadMap
 from semantic_mapping.types import ObjectRecord, OrientedBox
 
 
 def box_surface(center, size, step=0.03, seed=0):
-    size = np.asarray(size, dtype=np.float64)
-    lin = [np.linspace(-s / 2, s / 2, int(round(s / step)) + 1) for s in size]
-    faces = []
-    for ax in range(3):
-        u, v = [i for i in range(3) if i != ax]
-        gu, gv = np.meshgrid(lin[u], lin[v], indexing='ij')
-        for sign in (-0.5, 0.5):
-            f = np.zeros((gu.size, 3))
-            f[:, u], f[:, v], f[:, ax] = gu.ravel(), gv.ravel(), sign * size[ax]
-            faces.append(f)
-    pts = np.unique(np.round(np.vstack(faces), 6), axis=0)
-    pts += np.random.default_rng(seed).normal(0, 0.002, pts.shape)
-    return (pts + np.asarray(center)).astype(np.float32)
+    return testing.box_surface(center, size, step, noise=0.002, seed=seed)
 
 
 def record(points, label, class_id, score, stamp):

@@ -6,7 +6,7 @@ import threading
 import numpy as np
 import pytest
 
-from semantic_mapping import occupancy
+from semantic_mapping import occupancy, testing
 from semantic_mapping.cloud import oriented_box
 from semantic_mapping.config import ConfigError, config_from_dict, load_yaml
 from semantic_mapping.types import ObjectRecord, OrientedBox
@@ -17,19 +17,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 def box_surface(center, size=(0.4, 0.4, 0.8), step=0.03, seed=0):
     """Points on the six faces of an axis-aligned box, about ``step`` apart (a voxelized scan)."""
-    size = np.asarray(size, dtype=np.float64)
-    lin = [np.linspace(-s / 2, s / 2, int(round(s / step)) + 1) for s in size]
-    faces = []
-    for ax in range(3):
-        u, v = [i for i in range(3) if i != ax]
-        gu, gv = np.meshgrid(lin[u], lin[v], indexing='ij')
-        for sign in (-0.5, 0.5):
-            f = np.zeros((gu.size, 3))
-            f[:, u], f[:, v], f[:, ax] = gu.ravel(), gv.ravel(), sign * size[ax]
-            faces.append(f)
-    pts = np.unique(np.round(np.vstack(faces), 6), axis=0)
-    pts += np.random.default_rng(seed).normal(0, 0.002, pts.shape)
-    return (pts + np.asarray(center)).astype(np.float32)
+    return testing.box_surface(center, size, step, noise=0.002, seed=seed)
 
 
 def obs(points, label='chair', score=0.8, track_id=-1, class_id=56):

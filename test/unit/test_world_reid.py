@@ -3,24 +3,14 @@ the cases that fragmented chairs on the simulated lab scene."""
 
 import numpy as np
 
-from semantic_mapping import occupancy
+from semantic_mapping import occupancy, testing
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel
 
 
 def surface(center, size=(0.5, 0.5, 0.9), step=0.03):
     """Points on the faces of an axis-aligned box (a voxelized scan of a chair-sized object)."""
-    size = np.asarray(size, dtype=np.float64)
-    lin = [np.linspace(-s / 2, s / 2, int(round(s / step)) + 1) for s in size]
-    faces = []
-    for ax in range(3):
-        u, v = [i for i in range(3) if i != ax]
-        gu, gv = np.meshgrid(lin[u], lin[v], indexing='ij')
-        for sign in (-0.5, 0.5):
-            f = np.zeros((gu.size, 3))
-            f[:, u], f[:, v], f[:, ax] = gu.ravel(), gv.ravel(), sign * size[ax]
-            faces.append(f)
-    return (np.unique(np.round(np.vstack(faces), 6), axis=0) + center).astype(np.float32)
+    return testing.box_surface(center, size, step)
 
 
 def obs(points, label='chair', track_id=-1, score=0.9):
