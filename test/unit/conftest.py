@@ -5,6 +5,10 @@ import os
 
 import pytest
 
+# Open3D's multi-threaded outlier removal does not give the same cloud twice; the nodes (launch
+# files) and tools run it with one OpenMP thread, and so do the tests (set before Open3D loads).
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
 
 def shared_dir() -> str:
     """The shared test data directory (../shared beside the repo, or $SEMANTIC_MAPPING_SHARED)."""

@@ -39,9 +39,10 @@ from semantic_mapping.detection.backend import Backend, make_backend
 from semantic_mapping.detection.config import DetectionConfig
 from semantic_mapping.mapping import MappingConfig
 from semantic_mapping.ros.bag_writer import BagTopics, Progress
-from semantic_mapping.ros.conversions import ConversionError, msg_to_object, stamp_to_sec
+from semantic_mapping.ros.conversions import ConversionError, stamp_to_sec
 from semantic_mapping.ros.detection_node import FrameProcessor
 from semantic_mapping.ros.mapping_node import DropFrame, MappingProcessor
+from semantic_mapping.ros.world_node import update_from_msg
 from semantic_mapping.timing import StageStats
 from semantic_mapping.world import WorldConfig, WorldModel, save_map
 
@@ -294,22 +295,8 @@ class OfflineMapper:
         return stamp
 
     def update_world(self, msg) -> None:
-        """One ObjectArray into the world model, converted as the world node converts it."""
-        records = []
-        for m in msg.objects:
-            if m.header.frame_id and m.header.frame_id != self.world_cfg.frame_id:
-                self.world_stats.count('wrong_frame')
-                continue
-            try:
-                records.append(msg_to_object(m))
-            except ConversionError:
-                self.world_stats.count('bad_objects')
-        stamp = stamp_to_sec(msg.header.stamp)
-        with self.world_stats.time('update'):
-            result = self.model.update(records, stamp if stamp > 0 else None)
-        self.world_stats.count('inserted', len(result.inserted))
-        self.world_stats.count('merged', len(result.merged))
-        self.world_stats.count('rejected', len(result.rejected))
+        """One ObjectArray into the world model, exactly as the world node updates it."""
+        update_from_msg(self.model, msg, self.world_stats)
 
     def timing_summary(self, res: OfflineResult) -> str:
         """A multi-line summary: totals per stage, then each component's stage medians."""

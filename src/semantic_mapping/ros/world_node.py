@@ -39,7 +39,8 @@ from semantic_mapping.srv import (CleanUp, CleanUpResponse, GetAllObjects, GetAl
                                   LoadMap, LoadMapResponse, QueryObjects, QueryObjectsResponse,
                                   RemoveObjects, RemoveObjectsResponse, SaveMap, SaveMapResponse)
 from semantic_mapping.timing import StageStats
-from semantic_mapping.world import MapFormatError, WorldConfig, WorldModel, read_map, save_map
+from semantic_mapping.world import (MapFormatError, UpdateResult, WorldConfig, WorldModel, read_map,
+                                    save_map)
 
 
 class _Periodic(threading.Thread):
@@ -60,6 +61,53 @@ class _Periodic(threading.Thread):
 
     def stop(self) -> None:
         self._stop_event.set()
+
+
+def update_from_msg(model: WorldModel, msg: ObjectArray,
+                    stats: StageStats) -> Tuple[Optional[UpdateResult], List[str]]:
+    """One ObjectArray (one frame) into ``model``, as the world node and the offline mapper do.
+
+    Objects in another frame than the map's or that do not convert are skipped and counted
+    (``wrong_frame``, ``bad_objects``); the others update the map in one batch at the message's
+    stamp. Timed into ``stats`` as ``update`` and ``update per object``; counts ``frames``,
+    ``inserted``, ``merged``, ``replaced``, ``rejected``.
+
+    Returns:
+        The update's result (None when the whole message was refused) and the problems found,
+        each a sentence that says what was wrong and what to do.
+    """
+    map_frame = model.cfg.frame_id
+    frame = msg.header.frame_id
+    if frame and frame != map_frame:
+        stats.count('wrong_frame')
+        return None, ['objects arrive in frame %r but the map is in %r; set the mapping node\'s '
+                      'world frame or ~frame_id to the same frame' % (frame, map_frame)]
+    records, problems = [], []
+    for i, m in enumerate(msg.objects):
+        if m.header.frame_id and m.header.frame_id != map_frame:
+            stats.count('wrong_frame')
+            problems.append('object %d (%r) is in frame %r, not %r; skipped'
+                            % (i, m.label, m.header.frame_id, map_frame))
+            continue
+        try:
+            records.append(conversions.msg_to_object(m))
+        except conversions.ConversionError as exc:
+            stats.count('bad_objects')
+            problems.append('object %d (%r) skipped: %s' % (i, m.label, exc))
+    stamp = conversions.stamp_to_sec(msg.header.stamp)
+    t0 = time.perf_counter()
+    result = model.update(records, stamp if stamp > 0 else None)
+    dt = time.perf_counter() - t0
+    stats.add('update', dt)
+    if records:
+        stats.add('update per object', dt / len(records))
+    stats.count('frames')
+    stats.count('inserted', len(result.inserted))
+    stats.count('merged', len(result.merged))
+    stats.count('replaced', len(result.replaced))
+    if result.rejected:
+        stats.count('rejected', len(result.rejected))
+    return result, problems
 
 
 class WorldNode:
@@ -134,40 +182,10 @@ class WorldNode:
 
     def process(self, msg: ObjectArray) -> None:
         """Convert one ObjectArray and update the map with it (on the worker thread)."""
-        frame = msg.header.frame_id
-        if frame and frame != self.cfg.frame_id:
-            self.stats.count('wrong_frame')
-            rospy.logerr_throttle(5.0, '%s: objects arrive in frame %r but the map is in %r; set '
-                                  'the mapping node\'s world frame or ~frame_id to the same frame'
-                                  % (self.name, frame, self.cfg.frame_id))
-            return
-        records = []
-        for i, m in enumerate(msg.objects):
-            if m.header.frame_id and m.header.frame_id != self.cfg.frame_id:
-                self.stats.count('wrong_frame')
-                rospy.logerr_throttle(5.0, '%s: object %d (%r) is in frame %r, not %r; skipped'
-                                      % (self.name, i, m.label, m.header.frame_id,
-                                         self.cfg.frame_id))
-                continue
-            try:
-                records.append(conversions.msg_to_object(m))
-            except conversions.ConversionError as exc:
-                self.stats.count('bad_objects')
-                rospy.logerr_throttle(5.0, '%s: object %d (%r) skipped: %s'
-                                      % (self.name, i, m.label, exc))
-        stamp = conversions.stamp_to_sec(msg.header.stamp)
-        t0 = time.perf_counter()
-        result = self.model.update(records, stamp if stamp > 0 else None)
-        dt = time.perf_counter() - t0
-        self.stats.add('update', dt)
-        if records:
-            self.stats.add('update per object', dt / len(records))
-        self.stats.count('frames')
-        self.stats.count('inserted', len(result.inserted))
-        self.stats.count('merged', len(result.merged))
-        self.stats.count('replaced', len(result.replaced))
-        if result.rejected:
-            self.stats.count('rejected', len(result.rejected))
+        result, problems = update_from_msg(self.model, msg, self.stats)
+        for text in problems:
+            rospy.logerr_throttle(5.0, '%s: %s' % (self.name, text))
+        if result is not None and result.rejected:
             rospy.logwarn_throttle(5.0, '%s: %d observation(s) not mapped: %s'
                                    % (self.name, len(result.rejected),
                                       '; '.join(result.rejected[:3])))
