@@ -29,7 +29,7 @@ import sys
 import time
 from typing import List, Optional, Sequence
 
-from semantic_mapping.ros.session import RosSession
+from semantic_mapping.ros.session import RosSession, wait_until_settled
 
 ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
 
@@ -118,17 +118,12 @@ class Navigator:
 
 
 def wait_settled(nav: Navigator, timeout: float, quiet: float = 4.0) -> int:
-    """Wait until the map's objects and detection counts stop changing for ``quiet`` seconds."""
-    deadline = time.monotonic() + timeout
-    last, since = None, time.monotonic()
-    while time.monotonic() < deadline:
+    """Wait until the map's objects and detection counts stop changing for ``quiet`` seconds;
+    returns the number of objects."""
+    def state():
         objs = nav.get_all()
-        state = (len(objs), sum(o.n_detections for o in objs))
-        if state != last:
-            last, since = state, time.monotonic()
-        elif time.monotonic() - since >= quiet:
-            break
-        time.sleep(0.5)
+        return len(objs), sum(o.n_detections for o in objs)
+    last = wait_until_settled(state, timeout, quiet)
     return last[0] if last else 0
 
 

@@ -17,6 +17,7 @@ import rostest
 from geometry_msgs.msg import Point
 
 from semantic_mapping.eval.labelcloud import points_in_box, read_labels
+from semantic_mapping.ros.session import wait_until_settled
 from semantic_mapping.srv import GetAllObjects, QueryObjects
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
@@ -63,16 +64,10 @@ class PipelineTest(unittest.TestCase):
     @classmethod
     def _settled(cls, quiet=3.0, timeout=40.0):
         """The confirmed objects once the map has not changed for ``quiet`` seconds."""
-        deadline = time.monotonic() + timeout
-        last, since = None, time.monotonic()
-        while time.monotonic() < deadline:
+        def state():
             objs = cls.get_all(confirmed_only=False, include_clouds=False).objects
-            state = (len(objs), sum(o.n_detections for o in objs))
-            if state != last:
-                last, since = state, time.monotonic()
-            elif time.monotonic() - since >= quiet:
-                break
-            time.sleep(0.5)
+            return len(objs), sum(o.n_detections for o in objs)
+        wait_until_settled(state, timeout, quiet)
         return cls.get_all(confirmed_only=True, include_clouds=False).objects
 
     def _true_box(self, obj):

@@ -16,7 +16,27 @@ import tempfile
 import time
 import uuid
 import xmlrpc.client
-from typing import Dict, List, Optional, Sequence
+from typing import Callable, Dict, Hashable, List, Optional, Sequence
+
+
+def wait_until_settled(poll: Callable[[], Hashable], timeout: float, quiet: float,
+                       interval: float = 0.5) -> Optional[Hashable]:
+    """Call ``poll`` every ``interval`` seconds until its value has not changed for ``quiet``
+    seconds (or ``timeout`` has passed); returns the last value (None if never polled).
+
+    E.g. "the map has stopped changing" after a bag ends: ``poll`` returns the number of objects
+    and the sum of their detection counts from ``/world/get_all_objects``.
+    """
+    deadline = time.monotonic() + timeout
+    last, since = None, time.monotonic()
+    while time.monotonic() < deadline:
+        state = poll()
+        if state != last:
+            last, since = state, time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            break
+        time.sleep(interval)
+    return last
 
 
 def free_port() -> int:
