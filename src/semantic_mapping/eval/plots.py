@@ -74,36 +74,32 @@ def _class_colors(classes: Sequence[str]) -> Dict[str, tuple]:
     return {c: cmap(i % 20) for i, c in enumerate(classes)}
 
 
-def plot_map_vs_tau(res: EvalResult, path: str) -> str:
-    taus = [r.tau for r in res.per_threshold]
-    fig = _figure()
-    ax = fig.add_subplot(1, 1, 1)
-    ax.plot(taus, [r.mAP for r in res.per_threshold], 'o-', label='mAP')
-    ax.plot(taus, [r.mLP for r in res.per_threshold], 's--', label='mLP')
-    ax.set_xlabel('Dice threshold tau')
-    ax.set_ylabel('score')
-    ax.set_ylim(0.0, 1.02)
-    ax.set_title('mAP vs Dice threshold')
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    return _save(fig, path)
-
-
-def plot_prf_vs_tau(res: EvalResult, path: str) -> str:
+def _plot_vs_tau(res: EvalResult, series, ylabel: str, title: str, path: str) -> str:
+    """One line per (attribute of ThresholdResult, marker style, legend label) against tau."""
     per = res.per_threshold
     taus = [r.tau for r in per]
     fig = _figure()
     ax = fig.add_subplot(1, 1, 1)
-    ax.plot(taus, [r.precision for r in per], 'o-', label='precision')
-    ax.plot(taus, [r.recall for r in per], 's-', label='recall')
-    ax.plot(taus, [r.f1 for r in per], '^-', label='F1')
+    for attr, style, label in series:
+        ax.plot(taus, [getattr(r, attr) for r in per], style, label=label)
     ax.set_xlabel('Dice threshold tau')
-    ax.set_ylabel('macro average')
+    ax.set_ylabel(ylabel)
     ax.set_ylim(0.0, 1.02)
-    ax.set_title('Precision, recall, F1 vs Dice threshold')
+    ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend()
     return _save(fig, path)
+
+
+def plot_map_vs_tau(res: EvalResult, path: str) -> str:
+    return _plot_vs_tau(res, [('mAP', 'o-', 'mAP'), ('mLP', 's--', 'mLP')], 'score',
+                        'mAP vs Dice threshold', path)
+
+
+def plot_prf_vs_tau(res: EvalResult, path: str) -> str:
+    return _plot_vs_tau(res, [('precision', 'o-', 'precision'), ('recall', 's-', 'recall'),
+                              ('f1', '^-', 'F1')], 'macro average',
+                        'Precision, recall, F1 vs Dice threshold', path)
 
 
 def plot_ap_per_class(res: EvalResult, path: str) -> str:

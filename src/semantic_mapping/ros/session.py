@@ -54,7 +54,7 @@ class RosSession:
         with RosSession() as ros:
             ros.launch('semantic_mapping', 'semantic_mapping.launch', ['use_sim_time:=true'])
             ros.wait_for_nodes(['/world'], timeout=30)
-            print(ros.check_output(['rosservice', 'list']))
+            print(ros.run(['rosservice', 'list']))
     """
 
     def __init__(self, home: Optional[str] = None, keep_logs: bool = False):
