@@ -27,13 +27,14 @@ APT_PKGS := ros-core rosbash rosout catkin ros-message-generation ros-message-ru
 
 PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard msg/*.msg srv/*.srv)
 
-.PHONY: help setup apt venv links build test py38 demo bench clean
+.PHONY: help setup apt venv links build test py38 demo bench stress clean
 
 help:
 	@echo "make demo   - run the pipeline on the built-in data (does set-up first)"
 	@echo "make test   - unit tests, rostests and the Python 3.8 check (does set-up first)"
 	@echo "make setup  - apt packages, .venv, catkin workspace in .ws (idempotent)"
 	@echo "make bench  - benchmarks (results in bench/)"
+	@echo "make stress - long fault, load and replay runs (minutes; results in stress/out/)"
 
 setup: apt venv build
 
@@ -95,6 +96,10 @@ demo: setup
 
 bench: setup
 	$(RUN) $(PY) -m bench
+
+# Long reliability runs (load, long replay, fuzzing with more examples); not part of make test.
+stress: setup
+	$(RUN) $(PY) $(ROOT)/scripts/stress.py
 
 clean:
 	rm -rf $(WS) $(STAMPS) $(VENV)
