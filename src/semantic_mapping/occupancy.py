@@ -90,17 +90,46 @@ def point_keys(points: np.ndarray, cell: float) -> np.ndarray:
     return out
 
 
-def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
-    """Sorted unique keys of every cell within ``radius`` cells (Chebyshev) of ``keys``."""
-    k = np.asarray(keys, dtype=np.int64).reshape(-1)
-    if k.size == 0 or radius <= 0:
-        return np.unique(k)
+def _dilate_slow(k: np.ndarray, radius: int) -> np.ndarray:
+    """:func:`dilate_keys` by unpacking, adding every offset of the cube and packing again
+    (handles cells at the edge of the packable range)."""
     r = np.arange(-radius, radius + 1)
     offsets = np.stack(np.meshgrid(r, r, r, indexing='ij'), axis=-1).reshape(-1, 3)
     idx = unpack_keys(k)[:, None, :] + offsets[None, :, :]
     idx = idx.reshape(-1, 3)
     idx = idx[np.all(np.abs(idx) < _OFFSET, axis=1)]
     return np.unique(pack_indices(idx))
+
+
+def _sorted_unique(a: np.ndarray) -> np.ndarray:
+    """Sorted unique values of ``a``, a concatenation of sorted runs (timsort merges them)."""
+    a = np.sort(a, kind='stable')
+    if a.size > 1:
+        a = a[np.concatenate(([True], a[1:] != a[:-1]))]
+    return a
+
+
+def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
+    """Sorted unique keys of every cell within ``radius`` cells (Chebyshev) of ``keys``.
+
+    The cube is dilated one axis at a time (3 x (2r+1) shifted copies instead of (2r+1)^3),
+    adding the offsets to the packed keys directly; cells within ``radius`` of the edge of the
+    packable range take the exact, slower path (cells beyond the range are left out).
+    """
+    k = np.asarray(keys, dtype=np.int64).reshape(-1)
+    if k.size == 0 or radius <= 0:
+        return np.unique(k)
+    radius = int(radius)
+    lo, hi = radius + 1, _MASK - radius           # field values whose neighbours all pack
+    for shift in (2 * _BITS, _BITS, 0):
+        f = (k >> shift) & _MASK
+        if f.min() < lo or f.max() > hi:
+            return _dilate_slow(k, radius)
+    out = np.unique(k)
+    for shift in (0, _BITS, 2 * _BITS):
+        steps = np.arange(-radius, radius + 1, dtype=np.int64) << shift
+        out = _sorted_unique((out[None, :] + steps[:, None]).reshape(-1))
+    return out
 
 
 def contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:

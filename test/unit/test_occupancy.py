@@ -106,3 +106,31 @@ def test_point_keys_dilate_contains():
                                                       for j in (-1, 0, 1) for l in (-1, 0, 1)}
     assert occ.contains(d, k).tolist() == [True, False, True, True]
     assert occ.contains(np.zeros(0, np.int64), k).tolist() == [False] * 4
+
+
+def _dilate_brute(keys, radius):
+    """Every cell within ``radius`` (Chebyshev) of a cell of ``keys``, by enumeration."""
+    out = set()
+    lim = (1 << 20) - 1
+    for i, j, k in occ.unpack_keys(keys).tolist():
+        for a in range(i - radius, i + radius + 1):
+            for b in range(j - radius, j + radius + 1):
+                for c in range(k - radius, k + radius + 1):
+                    if max(abs(a), abs(b), abs(c)) <= lim:
+                        out.add((a, b, c))
+    return sorted(out)
+
+
+@pytest.mark.parametrize('radius', [1, 2, 3])
+def test_dilate_keys_is_the_cube_neighbourhood_also_at_the_range_edge(radius):
+    rng = np.random.default_rng(radius)
+    edge = (1 << 20) - 1
+    for near_edge in (False, True):
+        idx = rng.integers(-6, 6, (40, 3))
+        if near_edge:      # cells at +-(2**20 - 1): neighbours beyond the range are left out
+            idx[:10] = rng.choice([-edge, -edge + 1, edge - 1, edge, 0], (10, 3))
+        keys = np.unique(occ.pack_indices(idx))
+        d = occ.dilate_keys(keys, radius)
+        assert d.dtype == np.int64 and np.all(np.diff(d) > 0)
+        got = sorted(tuple(r) for r in occ.unpack_keys(d).tolist())
+        assert got == _dilate_brute(keys, radius)

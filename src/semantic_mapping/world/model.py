@@ -397,6 +397,8 @@ class WorldModel:
         cfg = self.cfg
         thr = cfg.dice_threshold
         ids, dist = self._near(ob.centroid, cfg.search_radius)
+        if ids.size == 0:
+            return None, []
         near = occupancy.dilate_keys(ob.keys, cfg.dice_neighbourhood) \
             if cfg.dice_mode == 'local' else None
         best, best_key = None, None
