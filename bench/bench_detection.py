@@ -1,13 +1,31 @@
-"""Detection benchmark: the bare ``session.run`` vs the node's whole per-frame work.
+"""Detection benchmark: the bare ``session.run`` vs the node's whole per-frame work, per model,
+and the ground-truth backend's cost per frame.
 
-Input: the real TUM RGB-D frame (640x480, ../shared/data/tum_frame) with ``max_detections``
-10, so every frame carries exactly 10 detections; the shared YOLOv8n-seg int8 model on CPU.
+ONNX models, all on the real TUM RGB-D frame (640x480, ../shared/data/tum_frame), CPU:
+
+- ``int8``: the shared YOLOv8n-seg int8 model (input 320), ``max_detections`` 10;
+- ``fp32 320`` and ``fp32 640``: full-precision YOLOv8n-seg-architecture models. A real
+  Ultralytics export found in ``bench/out/models/yolov8n-seg-320.onnx`` / ``-640.onnx``
+  (``tools/export_model yolov8n-seg.pt --imgsz N --out ...``, in a separate venv) is used as
+  is; otherwise the bench makes one from the shared int8 model with
+  :func:`semantic_mapping.detection.export.dequantize_model` (float Conv on the dequantized
+  int8 weights, float activations, re-targeted to 640 by regenerating the head's anchors)
+  into ``bench/out/models/`` (git-ignored; never committed) and reuses it on later runs. Without
+  the ``onnx`` package the fp32 models are skipped with the reason printed.
+
 "Whole callback" is :meth:`FrameProcessor.process` on real ``sensor_msgs/Image`` messages
 (rgb8 colour, 16UC1 depth, camera_info): conversion, letterbox, ``session.run``, decode, NMS,
-masks, ByteTrack and building the DetectionArray (publishing excluded). The difference of the
-medians is what the node adds around the network (goal: <= 8 ms). Per-stage medians come from
-the node's own StageStats. "outside session.run" is measured per call (the call's time minus
-its own ``session.run``), so it does not depend on how noisy the network's time is. Run: ``scripts/rosenv.sh .venv/bin/python bench/bench_detection.py``.
+masks, ByteTrack and building the DetectionArray (publishing excluded). ``session.run`` alone
+and the whole callback are timed interleaved (one of each per iteration), so load swings on a
+shared machine hit both alike; "outside session.run" is per call (the call's time minus its own
+``session.run``). Per-stage medians come from the node's own StageStats.
+
+Ground-truth backend: the simulator's ``lab`` scene at 640x480, instance images of frames along
+its path: ``GroundTruthBackend.infer`` alone and the whole callback (32SC1 instance image in,
+DetectionArray out), wall and thread CPU time.
+
+``BENCH_REPEAT`` (default 30) iterations per model; about 2 minutes on a loaded 2-core machine.
+Run: ``scripts/rosenv.sh .venv/bin/python bench/bench_detection.py``.
 """
 
 from __future__ import annotations
@@ -15,6 +33,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from typing import Dict, List, Optional, Tuple
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')  # as launch/detection.launch sets it
 
@@ -22,9 +41,10 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from bench.common import measure, record, write_results  # noqa: E402
+from bench.common import OUT_DIR, record, write_results  # noqa: E402
 from semantic_mapping.detection.backend import make_backend  # noqa: E402
 from semantic_mapping.detection.config import DetectionConfig  # noqa: E402
+from semantic_mapping.detection.ground_truth import GroundTruthBackend  # noqa: E402
 from semantic_mapping.geometry import CameraIntrinsics  # noqa: E402
 from semantic_mapping.ros.conversions import (camera_info_from_intrinsics, make_header,  # noqa: E402
                                               numpy_to_image)
@@ -34,59 +54,156 @@ from semantic_mapping.timing import StageStats  # noqa: E402
 HERE = os.path.dirname(os.path.abspath(__file__))
 SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED',
                         os.path.normpath(os.path.join(HERE, '..', '..', 'shared')))
-REPEAT = int(os.environ.get('BENCH_REPEAT', '60'))
+REPEAT = int(os.environ.get('BENCH_REPEAT', '30'))
+MODEL_DIR = os.path.join(OUT_DIR, 'models')
+INT8 = os.path.join(SHARED, 'models', 'yolov8n-seg-coco-int8.onnx')
 
 
-def main() -> None:
-    model = os.path.join(SHARED, 'models', 'yolov8n-seg-coco-int8.onnx')
+def fp32_model(imgsz: int) -> Tuple[Optional[str], str]:
+    """(path, how it was obtained) of a float32 YOLOv8n-seg at ``imgsz``; (None, why) if none."""
+    exported = os.path.join(MODEL_DIR, 'yolov8n-seg-%d.onnx' % imgsz)
+    if os.path.isfile(exported):
+        return exported, 'Ultralytics export'
+    path = os.path.join(MODEL_DIR, 'yolov8n-seg-dequantized-%d.onnx' % imgsz)
+    if os.path.isfile(path) and os.path.getmtime(path) >= os.path.getmtime(INT8):
+        return path, 'dequantized int8 (cached)'
+    try:
+        from semantic_mapping.detection.export import ExportError, dequantize_model
+        os.makedirs(MODEL_DIR, exist_ok=True)
+        tmp = path + '.tmp'
+        dequantize_model(INT8, tmp, imgsz)
+        os.replace(tmp, path)
+        return path, 'dequantized int8'
+    except ImportError as exc:
+        return None, ('the onnx package is missing (%s); .venv/bin/pip install onnx==1.17.0, or put '
+                      'a real export at %s (tools/export_model)' % (exc, exported))
+    except (ExportError, OSError, ValueError) as exc:
+        return None, 'cannot make it from %s: %s' % (INT8, exc)
+
+
+def tum_messages():
     bgr = cv2.imread(os.path.join(SHARED, 'data', 'tum_frame', 'TUM_color.png'), cv2.IMREAD_COLOR)
     depth = cv2.imread(os.path.join(SHARED, 'data', 'tum_frame', 'TUM_depth.png'),
                        cv2.IMREAD_UNCHANGED)
     if bgr is None or depth is None:
         sys.exit('shared data not found under %s (set SEMANTIC_MAPPING_SHARED)' % SHARED)
     rgb = np.ascontiguousarray(bgr[:, :, ::-1])
-    cfg = DetectionConfig(model_path=model, max_detections=10)
-    stats = StageStats(window=10 * REPEAT)
-    backend = make_backend(cfg)
-    proc = FrameProcessor(backend, cfg, stats)
     header = make_header(1.0, 'camera_color_optical_frame')
-    color_msg = numpy_to_image(rgb, 'rgb8', header)
-    depth_msg = numpy_to_image(depth.astype(np.uint16), '16UC1', header)
-    info_msg = camera_info_from_intrinsics(
+    info = camera_info_from_intrinsics(
         CameraIntrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480), header)
+    return rgb, (numpy_to_image(rgb, 'rgb8', header),
+                 numpy_to_image(depth.astype(np.uint16), '16UC1', header), info)
 
+
+def bench_model(label: str, path: str, source: str, rgb: np.ndarray, msgs) -> List[Dict]:
+    """Interleaved session.run / whole-callback timing of one model."""
+    cfg = DetectionConfig(model_path=path, max_detections=10)
+    backend = make_backend(cfg)
     seg = backend.model
+    stats = StageStats(window=10 * REPEAT)
+    proc = FrameProcessor(backend, cfg, stats)
     blob, _ = seg.preprocess(rgb)
-    n_det = len(proc.process(color_msg, depth_msg, info_msg)[2]) or len(backend.infer(rgb, None))
-    run = measure(lambda: seg.run(blob), repeat=REPEAT, warmup=5) * 1e3
-    stats = StageStats(window=10 * REPEAT)  # only the timed calls below
-    proc.stats = stats
-    proc.pipeline.stats = stats
-    backend.stats = stats
-    run_times = []
+    blob = blob.copy()  # the callback refills the segmenter's buffer
     real_run = seg.run
+    inner: List[float] = []
 
     def timed_run(b):
         t0 = time.perf_counter()
         out = real_run(b)
-        run_times.append(time.perf_counter() - t0)
+        inner.append(time.perf_counter() - t0)
         return out
 
-    seg.run = timed_run  # the real session.run, timed inside the callback
-    whole = measure(lambda: proc.process(color_msg, depth_msg, info_msg), repeat=REPEAT,
-                    warmup=5) * 1e3
+    for _ in range(3):  # warm-up (onnxruntime's first runs, tracks confirmed)
+        real_run(blob)
+        proc.process(*msgs)
+    stats = StageStats(window=10 * REPEAT)
+    proc.stats = proc.pipeline.stats = backend.stats = stats
+    seg.run = timed_run
+    run_ms, whole_ms, run_cpu, whole_cpu = [], [], [], []
+    n_det = 0
+    for _ in range(REPEAT):
+        c0, t0 = time.process_time(), time.perf_counter()
+        real_run(blob)
+        run_ms.append(time.perf_counter() - t0)
+        run_cpu.append(time.process_time() - c0)
+        c0, t0 = time.process_time(), time.perf_counter()
+        n_det = len(proc.process(*msgs)[2])
+        whole_ms.append(time.perf_counter() - t0)
+        whole_cpu.append(time.process_time() - c0)
     seg.run = real_run
-    outside = whole - np.asarray(run_times[-REPEAT:]) * 1e3
-    dets = backend.infer(rgb, None)
-    params = {'image': '640x480 tum_frame', 'detections': len(dets), 'model': os.path.basename(model),
-              'providers': seg.providers, 'threads': cfg.intra_op_threads or 'default'}
-    records = [record('session.run', 'ms', run, **params),
-               record('whole callback', 'ms', whole, **params),
-               record('callback outside session.run (per call)', 'ms', outside, **params)]
+    run_ms, whole_ms = np.asarray(run_ms) * 1e3, np.asarray(whole_ms) * 1e3
+    outside = whole_ms - np.asarray(inner[-REPEAT:]) * 1e3
+    params = {'model': os.path.basename(path), 'precision': label.split()[0], 'source': source,
+              'input size': '%dx%d' % (seg.input_size[1], seg.input_size[0]),
+              'image': '640x480 tum_frame', 'detections': n_det, 'providers': seg.providers,
+              'threads': cfg.intra_op_threads or 'default (%d cores)' % (os.cpu_count() or 0)}
+    records = [record('%s session.run' % label, 'ms', run_ms, **params),
+               record('%s whole callback' % label, 'ms', whole_ms, **params),
+               record('%s callback outside session.run (per call)' % label, 'ms', outside, **params),
+               record('%s session.run (process CPU)' % label, 'ms', np.asarray(run_cpu) * 1e3,
+                      **params),
+               record('%s whole callback (process CPU)' % label, 'ms',
+                      np.asarray(whole_cpu) * 1e3, **params)]
     for stage, s in stats.summary().items():
-        records.append({'name': 'stage %s' % stage, 'unit': 'ms', 'median': s['median_ms'],
-                        'p90': s['p90_ms'], 'n': s['n'], 'params': params})
-    print('detections per frame: %d (tracked outputs on the first frame: %d)' % (len(dets), n_det))
+        records.append({'name': '%s stage %s' % (label, stage), 'unit': 'ms',
+                        'median': s['median_ms'], 'p90': s['p90_ms'], 'n': s['n'],
+                        'params': params})
+    print('%s: %s (%s), input %s, %d detections per frame'
+          % (label, path, source, params['input size'], n_det))
+    return records
+
+
+def bench_ground_truth() -> List[Dict]:
+    """GroundTruthBackend.infer and the whole callback on simulator lab frames."""
+    from semantic_mapping.sim.simulator import SimConfig, Simulator
+    sim = Simulator(SimConfig(scene='lab', noise='none'))
+    frames = [sim.frame(i) for i in range(0, 1200, 60)]
+    intr = sim.intrinsics
+    n_obj = float(np.mean([len(np.unique(f.instance)) - 1 for f in frames]))
+    header = make_header(1.0, 'camera_color_optical_frame')
+    msgs = [(numpy_to_image(f.rgb, 'rgb8', header),
+             numpy_to_image(f.depth, '16UC1' if f.depth.dtype == np.uint16 else '32FC1', header),
+             camera_info_from_intrinsics(intr, header),
+             numpy_to_image(f.instance.astype(np.int32), '32SC1', header)) for f in frames]
+    backend = GroundTruthBackend()
+    proc = FrameProcessor(GroundTruthBackend(), DetectionConfig(backend='ground_truth'),
+                          StageStats())
+    infer_ms, infer_cpu, whole_ms, whole_cpu = [], [], [], []
+    for rep in range(4):
+        for f, m in zip(frames, msgs):
+            c0, t0 = time.thread_time(), time.perf_counter()
+            backend.infer(f.rgb, f.instance)
+            if rep:
+                infer_ms.append(time.perf_counter() - t0)
+                infer_cpu.append(time.thread_time() - c0)
+            c0, t0 = time.thread_time(), time.perf_counter()
+            proc.process(*m)
+            if rep:
+                whole_ms.append(time.perf_counter() - t0)
+                whole_cpu.append(time.thread_time() - c0)
+    params = {'scene': 'lab', 'image': '640x480', 'frames': len(frames),
+              'objects per frame': round(n_obj, 1)}
+    print('ground truth: %d lab frames, %.1f objects per frame' % (len(frames), n_obj))
+    return [record('ground_truth backend infer', 'ms', np.asarray(infer_ms) * 1e3, **params),
+            record('ground_truth backend infer (thread CPU)', 'ms', np.asarray(infer_cpu) * 1e3,
+                   **params),
+            record('ground_truth whole callback', 'ms', np.asarray(whole_ms) * 1e3, **params),
+            record('ground_truth whole callback (thread CPU)', 'ms', np.asarray(whole_cpu) * 1e3,
+                   **params)]
+
+
+def main() -> None:
+    if not os.path.isfile(INT8):
+        sys.exit('shared model not found: %s (set SEMANTIC_MAPPING_SHARED)' % INT8)
+    rgb, msgs = tum_messages()
+    records = bench_model('int8', INT8, 'shared model', rgb, msgs)
+    for imgsz in (320, 640):
+        path, how = fp32_model(imgsz)
+        if path is None:
+            print('SKIPPED fp32 %d: %s' % (imgsz, how))
+            continue
+        records += bench_model('fp32 %d' % imgsz, path, how, rgb, msgs)
+    records += bench_ground_truth()
     write_results('bench_detection', records)
 
 

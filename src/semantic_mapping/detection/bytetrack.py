@@ -219,7 +219,8 @@ class ByteTracker:
     def _distance(self, tracks: Sequence[Track], dets: Sequence[_Det], fuse: bool) -> np.ndarray:
         if not tracks or not dets:
             return np.zeros((len(tracks), len(dets)))
-        iou = iou_matrix(np.stack([t.xyxy for t in tracks]), np.stack([d.xyxy for d in dets]))
+        iou = iou_matrix(xyah_to_xyxy(np.stack([t.mean for t in tracks])),
+                         np.stack([d.xyxy for d in dets]))
         if fuse:
             iou = iou * np.array([d.score for d in dets])[None, :]
         cost = 1.0 - iou
@@ -354,8 +355,8 @@ class ByteTracker:
         ``class_aware``): keep the longer-lived one."""
         if not self.tracked or not self.lost:
             return
-        iou = iou_matrix(np.stack([t.xyxy for t in self.tracked]),
-                         np.stack([t.xyxy for t in self.lost]))
+        iou = iou_matrix(xyah_to_xyxy(np.stack([t.mean for t in self.tracked])),
+                         xyah_to_xyxy(np.stack([t.mean for t in self.lost])))
         drop_t, drop_l = set(), set()
         for i, j in zip(*np.nonzero(iou > 0.85)):
             a, b = self.tracked[i], self.lost[j]

@@ -29,33 +29,57 @@ LOOK_ALIKES: Dict[str, List[str]] = {
 }
 
 
+#: largest valid instance value: the last COCO class, instance index 999
+MAX_INSTANCE_VALUE = len(COCO_NAMES) * INSTANCE_FACTOR + INSTANCE_FACTOR - 1
+
+
 def instances_from_mask(instance_mask: np.ndarray, min_pixels: int = 1) -> List[Instance]:
     """Exact instances of a 32SC1 instance image, ordered by instance value.
 
+    One pass of ``scipy.ndimage.find_objects`` over the image gives every instance's bounding
+    box (the values themselves are the labels); each mask is the box crop compared with its
+    value, so the cost is one image pass plus the boxes' areas. Values that are not valid
+    instance ids (negative, below 1000 or above :data:`MAX_INSTANCE_VALUE`) are background.
+
     Args:
-        instance_mask: (H, W) int32, (class_id + 1) * 1000 + index, 0 = background.
+        instance_mask: (H, W) integer, (class_id + 1) * 1000 + index, 0 = background.
+        min_pixels: instances with fewer pixels are dropped.
     Returns:
-        Instances with label = COCO name, score 1.0, box (x, y, w, h), mask cropped to the box.
+        Instances with label = COCO name, score 1.0, box (x, y, w, h), mask (h, w) bool
+        cropped to the box.
     """
     m = np.asarray(instance_mask)
     if m.ndim != 2:
         raise ValueError('instance mask must be (H, W), got shape %s' % (m.shape,))
-    values, inverse = np.unique(m, return_inverse=True)
-    inverse = inverse.reshape(m.shape).astype(np.int32) + 1
-    counts = np.bincount(inverse.ravel())
+    if m.size == 0:
+        return []
+    if m.dtype != np.int32:
+        if not np.issubdtype(m.dtype, np.integer):
+            raise ValueError('instance mask must hold integers, got %s' % m.dtype)
+        m = np.clip(m, -1, MAX_INSTANCE_VALUE + 1).astype(np.int32)
+    if int(m.min()) < 0:
+        m = np.where(m < 0, 0, m)
+    vmax = int(m.max())
+    if vmax > MAX_INSTANCE_VALUE:
+        m = np.where(m > MAX_INSTANCE_VALUE, 0, m)
+        vmax = int(m.max())
+    if vmax < INSTANCE_FACTOR:
+        return []
+    present = np.zeros(vmax + 1, dtype=bool)
+    present[m] = True  # which values occur (a scatter: cheaper than np.unique's sort)
+    boxes = ndimage.find_objects(m, max_label=vmax)
     out = []
-    for k, sl in enumerate(ndimage.find_objects(inverse)):
-        v = int(values[k])
-        if sl is None or v <= 0 or counts[k + 1] < min_pixels:
+    for v in np.flatnonzero(present[INSTANCE_FACTOR:]) + INSTANCE_FACTOR:
+        v = int(v)
+        sl = boxes[v - 1]
+        mask = m[sl] == v
+        if min_pixels > 1 and int(np.count_nonzero(mask)) < min_pixels:
             continue
         cid = v // INSTANCE_FACTOR - 1
-        if not 0 <= cid < len(COCO_NAMES):
-            continue
         ys, xs = sl
         out.append(Instance(class_id=cid, label=COCO_NAMES[cid], score=1.0,
                             box=(int(xs.start), int(ys.start), int(xs.stop - xs.start),
-                                 int(ys.stop - ys.start)),
-                            mask=inverse[sl] == k + 1))
+                                 int(ys.stop - ys.start)), mask=mask))
     return out
 
 
