@@ -107,3 +107,25 @@ def test_stamp_pairer_takes_the_nearest_within_slop():
     p.add('color', _Msg(2.0))
     (color, parts), = p.ready(final=True)      # the bag ended: no partner within slop
     assert parts['depth'] is None
+
+
+def test_one_pass_reading_checks_types_and_lookahead(sim_bag, tmp_path):
+    bag, _ = sim_bag
+    wrong = mapper()
+    wrong.topics.depth = '/tf'                 # a TFMessage topic where an Image is expected
+    with pytest.raises(ValueError, match='/tf holds tf2_msgs/TFMessage messages, expected '
+                                         'sensor_msgs/Image'):
+        wrong.run(bag, '', progress=False)
+    with pytest.raises(ValueError, match='tf_lookahead'):
+        OfflineMapper(DetectionConfig(backend='ground_truth'), MappingConfig(), WorldConfig(),
+                      tf_lookahead=-1.0)
+    # the simulator records each transform with its image: any lookahead gives the same map
+    outs = []
+    for i, look in enumerate((0.0, 10.0)):
+        m = OfflineMapper(DetectionConfig(backend='ground_truth'), MappingConfig(),
+                          WorldConfig(confirm_detections=2), tf_lookahead=look)
+        res = m.run(bag, str(tmp_path / str(i)), progress=False)
+        assert res.mapped == res.frames == 15
+        with open(str(tmp_path / str(i) / 'objects.json')) as f:
+            outs.append(json.load(f))
+    assert outs[0] == outs[1]

@@ -9,8 +9,11 @@ bag order, one frame at a time and nothing dropped:
   camera_info (and, for the ground-truth backend, instance mask) messages of one colour stamp;
 - mapping: :class:`semantic_mapping.ros.mapping_node.MappingProcessor` on that DetectionArray,
   with ``T_world_camera`` looked up at the image stamp in a ``tf2_ros.Buffer`` filled from the
-  bag's ``/tf`` and ``/tf_static`` (all of them, before the first frame, so that a lookup never
-  depends on how far the bag has been read: same bag, same map);
+  bag's ``/tf`` and ``/tf_static``. The bag is read once, in bag order; a frame is processed when
+  the bag has been read ``tf_lookahead`` seconds (bag record time) past its colour image, so its
+  lookup sees every transform recorded up to then (and all of them at the end of the bag): same
+  bag, same map. A transform recorded later than that after the image would also be too late
+  for the live mapping node (``tf_timeout``);
 - world: :class:`semantic_mapping.world.WorldModel.update` with the frame's objects converted
   as the world node converts them (:func:`~semantic_mapping.ros.conversions.msg_to_object`),
   and :meth:`~semantic_mapping.world.WorldModel.clean_up` every ``cleanup_period`` seconds of
@@ -33,6 +36,7 @@ from typing import Deque, Dict, List, Optional, Sequence, TextIO, Tuple
 import rosbag
 import rospy
 import tf2_ros
+from sensor_msgs.msg import CameraInfo, Image
 from tf2_msgs.msg import TFMessage
 
 from semantic_mapping.detection.backend import Backend, make_backend
@@ -119,23 +123,32 @@ def default_model_path() -> str:
     return os.path.join(shared, 'models', 'yolov8n-seg-coco-int8.onnx')
 
 
+def add_tf(buffer: tf2_ros.Buffer, raw: tuple, static: bool) -> int:
+    """Put one raw ``/tf`` or ``/tf_static`` bag message (``read_messages(raw=True)``'s tuple)
+    into ``buffer``; returns how many transforms it held. Decoded as ``tf2_msgs/TFMessage``
+    (tf2 wants those types, not the bag's own dynamically generated classes)."""
+    msg = TFMessage().deserialize(raw[1])
+    for t in msg.transforms:
+        if static:
+            buffer.set_transform_static(t, 'bag')
+        else:
+            buffer.set_transform(t, 'bag')
+    return len(msg.transforms)
+
+
 def read_tf(bag: rosbag.Bag, buffer: tf2_ros.Buffer, topics: BagTopics) -> int:
     """Put every transform of the bag's ``/tf`` and ``/tf_static`` into ``buffer``; returns
-    how many. The messages are decoded as ``tf2_msgs/TFMessage`` (tf2 wants those types, not
-    the bag's own dynamically generated classes)."""
+    how many. (A separate pass over the bag: for a compressed bag it decompresses every chunk.)"""
     n = 0
     for topic, raw, _ in bag.read_messages(topics=[topics.tf, topics.tf_static], raw=True):
         if raw[2] != TFMessage._md5sum:
             raise ValueError('%s holds %s messages, not tf2_msgs/TFMessage' % (topic, raw[0]))
-        msg = TFMessage().deserialize(raw[1])
-        static = topic == topics.tf_static
-        for t in msg.transforms:
-            if static:
-                buffer.set_transform_static(t, 'bag')
-            else:
-                buffer.set_transform(t, 'bag')
-            n += 1
+        n += add_tf(buffer, raw, topic == topics.tf_static)
     return n
+
+
+#: message class per kind of topic the offline mapper reads
+_KIND_TYPES = {'color': Image, 'depth': Image, 'mask': Image, 'info': CameraInfo}
 
 
 class OfflineMapper:
@@ -148,10 +161,16 @@ class OfflineMapper:
         world: world model parameters (``frame_id`` must be ``mapping.world_frame``).
         topics: the bag's topic names (the RealSense driver's by default).
         backend: a ready backend (default: ``make_backend(detection)``).
+        tf_lookahead: seconds of bag record time read past a colour image before the frame is
+            processed (the transforms its lookup can use), >= 0.
     """
 
     def __init__(self, detection: DetectionConfig, mapping: MappingConfig, world: WorldConfig,
-                 topics: Optional[BagTopics] = None, backend: Optional[Backend] = None):
+                 topics: Optional[BagTopics] = None, backend: Optional[Backend] = None,
+                 tf_lookahead: float = 1.0):
+        if not tf_lookahead >= 0.0:
+            raise ValueError('tf_lookahead must be >= 0 seconds, got %r' % (tf_lookahead,))
+        self.tf_lookahead = float(tf_lookahead)
         if world.frame_id != mapping.world_frame:
             raise ValueError('the mapping world_frame %r and the world frame_id %r differ; set '
                              'both to the same frame' % (mapping.world_frame, world.frame_id))
@@ -196,15 +215,21 @@ class OfflineMapper:
                 raise ValueError('%s has no %s (it has: %s); for the ground_truth detector the '
                                  'bag needs the simulator\'s instance mask (make_sim_bag)'
                                  % (bag_path, ', '.join(missing), ', '.join(sorted(info))))
+            types = dict((t, _KIND_TYPES[k]) for t, k in kinds.items())
+            tf_static = {self.topics.tf: False, self.topics.tf_static: True}
+            for t in tf_static:
+                if t in info and t not in types:
+                    types[t] = TFMessage
+            for t, cls in types.items():
+                if info[t].msg_type != cls._type:
+                    raise ValueError('%s: %s holds %s messages, expected %s'
+                                     % (bag_path, t, info[t].msg_type, cls._type))
             n_color = info[self.topics.color].message_count
             total = min(n_color, max_frames) if max_frames > 0 else n_color
             span = max(bag.get_end_time() - bag.get_start_time(), 0.0)
             self.buffer = tf2_ros.Buffer(cache_time=rospy.Duration.from_sec(span + 60.0),
                                          debug=False)
-            t0 = time.perf_counter()
-            n_tf = read_tf(bag, self.buffer, self.topics)
-            tot['read'] += time.perf_counter() - t0
-            if n_tf == 0:
+            if not any(info[t].message_count for t in tf_static if t in info):
                 print('offline_mapper: %s has no transforms on %s / %s; every frame will be '
                       'dropped (no T_world_camera)' % (bag_path, self.topics.tf,
                                                       self.topics.tf_static), file=stream)
@@ -212,38 +237,54 @@ class OfflineMapper:
             pairer = StampPairer([k for k in kinds.values() if k != 'color'],
                                  self.detection_cfg.sync_slop)
             bar = Progress(total, 'offline_mapper', stream) if progress else None
-            first = last = None
-            next_cleanup = None
-            done = False
+            span_stamps: List[Optional[float]] = [None, None]
+            next_cleanup: List[Optional[float]] = [None]
+            received: Dict[int, float] = {}        # id(colour message) -> bag record time
+            waiting: Deque[Tuple[float, object, Dict[str, object]]] = collections.deque()
+
+            def handle(color, parts) -> bool:
+                """One frame; False once max_frames are done."""
+                stamp = self._frame(color, parts, res, tot)
+                span_stamps[0] = stamp if span_stamps[0] is None else span_stamps[0]
+                span_stamps[1] = stamp
+                if next_cleanup[0] is None:
+                    next_cleanup[0] = stamp + self.world_cfg.cleanup_period
+                elif self.world_cfg.cleanup_period > 0 and stamp >= next_cleanup[0]:
+                    self._clean_up(tot)
+                    next_cleanup[0] = stamp + self.world_cfg.cleanup_period
+                if bar is not None:
+                    bar.update(res.frames)
+                return not (max_frames > 0 and res.frames >= max_frames)
+
+            going = True
             t0 = time.perf_counter()
-            for topic, msg, _ in bag.read_messages(topics=list(kinds)):
-                pairer.add(kinds[topic], msg)
+            for topic, raw, t_bag in bag.read_messages(topics=list(types), raw=True):
+                now = t_bag.to_sec()
+                if topic in tf_static:
+                    add_tf(self.buffer, raw, tf_static[topic])
+                else:
+                    msg = types[topic]().deserialize(raw[1])
+                    kind = kinds[topic]
+                    if kind == 'color':
+                        received[id(msg)] = now
+                    pairer.add(kind, msg)
+                    for color, parts in pairer.ready():
+                        waiting.append((received.pop(id(color)), color, parts))
                 tot['read'] += time.perf_counter() - t0
-                for color, parts in pairer.ready():
-                    stamp = self._frame(color, parts, res, tot)
-                    first = stamp if first is None else first
-                    last = stamp
-                    if next_cleanup is None:
-                        next_cleanup = stamp + self.world_cfg.cleanup_period
-                    elif self.world_cfg.cleanup_period > 0 and stamp >= next_cleanup:
-                        self._clean_up(tot)
-                        next_cleanup = stamp + self.world_cfg.cleanup_period
-                    if bar is not None:
-                        bar.update(res.frames)
-                    if max_frames > 0 and res.frames >= max_frames:
-                        done = True
-                        break
+                while going and waiting and waiting[0][0] + self.tf_lookahead <= now:
+                    _, color, parts = waiting.popleft()
+                    going = handle(color, parts)
                 t0 = time.perf_counter()
-                if done:
+                if not going:
                     break
-            if not done:
+            if going:
                 for color, parts in pairer.ready(final=True):
-                    if max_frames > 0 and res.frames >= max_frames:
-                        break
-                    last = self._frame(color, parts, res, tot)
-                    first = last if first is None else first
-                    if bar is not None:
-                        bar.update(res.frames)
+                    waiting.append((received.pop(id(color)), color, parts))
+                tot['read'] += time.perf_counter() - t0
+                while going and waiting:
+                    _, color, parts = waiting.popleft()
+                    going = handle(color, parts)
+            first, last = span_stamps
         self._clean_up(tot)
         res.bag_seconds = (last - first) if first is not None else 0.0
         objs = self.model.objects()
