@@ -202,6 +202,23 @@ def test_kdtree_follows_merges_and_removals(world):
     assert a2.inserted == [2]                      # IDs are not reused
 
 
+def test_kdtree_updated_in_place_equals_a_full_rebuild():
+    world = WorldModel(WorldConfig())
+    rng = np.random.default_rng(3)
+    for k in range(8):      # inserts, merges and a removal, checked after each frame
+        clouds = [box_surface([1.5 * i, 0.0, 0.4], seed=k) for i in rng.choice(6, 3, False)]
+        frame = [obs(c[rng.random(len(c)) < 0.8]) for c in clouds]
+        world.update(frame, stamp=float(k))
+        if k == 4:
+            world.remove([world.ids()[0]])
+        data, ids = world._tree.data.copy(), world._tree_ids.copy()
+        world._rebuild_tree()
+        np.testing.assert_array_equal(world._tree.data, data)
+        np.testing.assert_array_equal(world._tree_ids, ids)
+        np.testing.assert_array_equal(
+            data, np.stack([world.get(int(i)).centroid for i in ids]))
+
+
 def test_rejected_observations(world):
     bad_nan = np.full((50, 3), np.nan, dtype=np.float32)
     r = world.update([obs(np.zeros((0, 3))), obs(bad_nan), obs(box_surface([0, 0, 0]), label=''),

@@ -291,6 +291,7 @@ class WorldModel:
         self._dynamic = set(self.cfg.dynamic_labels)
         self._tree: Optional[cKDTree] = None
         self._tree_ids = np.zeros(0, dtype=np.int64)
+        self._tree_rows: Dict[int, int] = {}
 
     # ------------------------------------------------------------------------------ basics
     def __len__(self) -> int:
@@ -316,11 +317,37 @@ class WorldModel:
         return label in self._dynamic
 
     def _rebuild_tree(self) -> None:
+        """KD-tree over every centroid, in map order (``_tree_ids[i]`` is row i)."""
         if not self._objects:
             self._tree, self._tree_ids = None, np.zeros(0, dtype=np.int64)
+            self._tree_rows = {}
             return
-        self._tree_ids = np.fromiter(self._objects.keys(), dtype=np.int64, count=len(self._objects))
-        self._tree = cKDTree(np.stack([o.centroid for o in self._objects.values()]))
+        n = len(self._objects)
+        self._tree_ids = np.fromiter(self._objects.keys(), dtype=np.int64, count=n)
+        self._tree_rows = {oid: i for i, oid in enumerate(self._objects)}
+        self._tree = cKDTree(np.fromiter(
+            (x for o in self._objects.values() for x in o.centroid), dtype=np.float64,
+            count=3 * n).reshape(n, 3))
+
+    def _refresh_tree(self, changed: Iterable[int], inserted: Sequence[int]) -> None:
+        """The KD-tree after objects ``changed`` moved and ``inserted`` (appended to the map, in
+        that order) arrived, nothing removed: the same tree as :meth:`_rebuild_tree` gives,
+        without collecting every centroid again."""
+        if self._tree is None or len(self._tree_rows) + len(inserted) != len(self._objects):
+            self._rebuild_tree()
+            return
+        data = self._tree.data
+        if inserted:
+            data = np.concatenate([data, np.stack([self._objects[i].centroid for i in inserted])])
+            base = len(self._tree_rows)
+            for k, oid in enumerate(inserted):
+                self._tree_rows[oid] = base + k
+            self._tree_ids = np.concatenate([self._tree_ids, np.asarray(inserted, np.int64)])
+        else:
+            data = data.copy()
+        for oid in changed:
+            data[self._tree_rows[oid]] = self._objects[oid].centroid
+        self._tree = cKDTree(data)
 
     def _near(self, centroid: np.ndarray, radius: float) -> Tuple[np.ndarray, np.ndarray]:
         """IDs and distances of objects with a centroid within ``radius`` (tree order)."""
@@ -520,14 +547,15 @@ class WorldModel:
         local = obj.points[occupancy.contains(around, occupancy.point_keys(obj.points, margin))]
         fresh = cand
         if local.shape[0]:
-            d, _ = cKDTree(local).query(cand, k=1, distance_upper_bound=v)
+            d, _ = cKDTree(local, balanced_tree=False).query(cand, k=1, distance_upper_bound=v)
             fresh = cand[~np.isfinite(d)]       # farther than one voxel from the stored cloud
         if fresh.shape[0] == 0:
             return None
         fresh = voxel_downsample(fresh, v)
         context = local
         if local.shape[0]:
-            d, _ = cKDTree(fresh).query(local, k=1, distance_upper_bound=margin)
+            d, _ = cKDTree(fresh, balanced_tree=False).query(local, k=1,
+                                                             distance_upper_bound=margin)
             context = local[np.isfinite(d)]
         if fresh.shape[0] + context.shape[0] < c.min_points:
             return None
@@ -631,8 +659,10 @@ class WorldModel:
                     self._objects[obj.id] = obj
                     result.inserted.append(obj.id)
                     result.assigned.append(obj.id)
-            if groups or result.inserted or result.fused:
+            if result.fused:
                 self._rebuild_tree()
+            elif groups or result.inserted:
+                self._refresh_tree(groups, result.inserted)
         return result
 
     # ------------------------------------------------------------------------------ reading
