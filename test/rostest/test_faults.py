@@ -1,0 +1,179 @@
+#!/usr/bin/env python3
+"""rostest: faults of the live pipeline on a replayed simulator bag (real master, the real
+detection (ground-truth backend), mapping and world nodes, each in its own roslaunch).
+
+- The world node, autosaving into ``map_dir``, is SIGKILLed during the replay right after an
+  autosave: the file holds every object of a map snapshot taken before that autosave began;
+  the restarted node reloads exactly the file, and objects created afterwards get new IDs.
+- Detection and then mapping are SIGKILLed during a (looped) replay and started again: the
+  world node keeps running with its map unchanged while they are down, and the map grows again
+  once they are back.
+"""
+
+import os
+import shutil
+import tempfile
+import time
+import unittest
+
+import rospy
+import rostest
+
+from semantic_mapping.ros import reliability
+from semantic_mapping.ros.reliability import Pipeline, WorldClient, fused_into
+from semantic_mapping.world import read_map
+
+
+def _marker(path):
+    """(inode, mtime) of the saved map's index: changes with every completed save."""
+    try:
+        st = os.stat(path)
+        return st.st_ino, st.st_mtime_ns
+    except OSError:
+        return None
+
+
+def _wait(cond, timeout, what, interval=0.1):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError('timed out after %.0f s waiting for %s' % (timeout, what))
+
+
+class FaultsTest(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.rate = float(rospy.get_param('~play_rate', 1.0))
+        cls.period = float(rospy.get_param('~autosave_period', 2.0))
+        cls.bag = reliability.sim_bag('lab', float(rospy.get_param('~bag_seconds', 30.0)),
+                                      float(rospy.get_param('~bag_rate', 10.0)))
+        cls.tmp = tempfile.mkdtemp(prefix='faults_test_')
+        cls.ros = reliability.attach_session(os.path.join(cls.tmp, 'ros'))
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.ros.close()
+        shutil.rmtree(cls.tmp, ignore_errors=True)
+
+    def setUp(self):
+        self.pipe = None
+        self.play = None
+
+    def tearDown(self):
+        if self.play is not None:
+            self.ros.stop(self.play)
+        if self.pipe is not None:
+            self.pipe.stop_all()
+
+    def _world_log_problems(self):
+        return reliability.log_problems(self.ros.env['ROS_LOG_DIR'])
+
+    # -------------------------------------------------------------------------- world kill
+    def test_world_sigkill_after_autosave_reloads_the_map(self):
+        map_dir = os.path.join(self.tmp, 'maps')
+        os.makedirs(map_dir)
+        index = os.path.join(map_dir, 'objects.json')
+        self.pipe = Pipeline(self.ros, ['map_dir:=%s' % map_dir,
+                                        'autosave_period:=%g' % self.period])
+        self.pipe.start_all()
+        client = WorldClient()
+        first_part = 14.0
+        self.play = reliability.play(self.ros, self.bag, self.rate, duration=first_part)
+        _wait(lambda: len(client.get_all(confirmed_only=True)) >= 3, 60.0 / self.rate,
+              'three confirmed objects')
+        # a snapshot taken right after one autosave completed, then the next autosave (whose
+        # snapshot is later), then SIGKILL at once
+        deadline = time.monotonic() + 60.0
+        while True:
+            m1 = _marker(index)
+            _wait(lambda: _marker(index) != m1, 4 * self.period + 10.0, 'an autosave')
+            seen = time.monotonic()
+            m1 = _marker(index)
+            before = client.snapshot()
+            if time.monotonic() - seen < 0.5 * self.period:
+                break    # taken before the next autosave can have started
+            self.assertLess(time.monotonic(), deadline, 'get_all too slow to fall between saves')
+        _wait(lambda: _marker(index) != m1, 4 * self.period + 10.0, 'the next autosave')
+        world_pid = self.pipe.sigkill('/world')
+        self.assertTrue(self.play.poll() is None, 'the bag ended before the kill: not mid-run')
+        saved = read_map(map_dir)
+        saved_objs = {o.id: o for o in saved.objects}
+        confirmed_before = {i: o for i, o in before.items() if o['confirmed']}
+        self.assertGreaterEqual(len(confirmed_before), 3)
+        lost = []
+        for oid, o in confirmed_before.items():
+            s = saved_objs.get(oid)
+            if s is None:
+                if fused_into(o, {i: {'label': x.label, 'n_detections': x.n_detections,
+                                      'centroid': tuple(x.centroid)}
+                                  for i, x in saved_objs.items()}) is None:
+                    lost.append((oid, o['label']))
+                continue
+            self.assertAlmostEqual(s.first_seen, o['first_seen'], places=3)
+            self.assertGreaterEqual(s.n_detections, o['n_detections'])
+        self.assertEqual(lost, [], 'confirmed before the last autosave, missing from the saved '
+                                   'map (pid %d killed)' % world_pid)
+
+        # restart once the first part of the bag has ended: the node must load the file as is
+        self.play.wait(60.0 / self.rate)
+        time.sleep(1.0)
+        self.pipe.start('/world')
+        self.pipe.wait_ready(nodes=['/world'])
+        reloaded = client.snapshot()
+        self.assertEqual(sorted(reloaded), sorted(saved_objs))
+        for oid, s in saved_objs.items():
+            r = reloaded[oid]
+            self.assertEqual((r['label'], r['n_detections'], r['confirmed']),
+                             (s.label, s.n_detections, s.confirmed), 'object %d' % oid)
+
+        # the rest of the bag: new objects get IDs the saved map never used
+        self.play = reliability.play(self.ros, self.bag, self.rate, start=first_part)
+        self.play.wait(120.0 / self.rate)
+        final = client.settled()
+        new = sorted(set(final) - set(saved_objs))
+        self.assertTrue(new, 'no new object after the restart: the ID check would be empty')
+        self.assertGreaterEqual(min(new), saved.next_id, 'new IDs %s, saved next_id %d'
+                                % (new, saved.next_id))
+        for oid in set(final) & set(saved_objs):
+            self.assertLessEqual(final[oid]['first_seen'], saved_objs[oid].first_seen + 1e-3,
+                                 'object %d is a new object under an old ID' % oid)
+        self.assertEqual(self._world_log_problems(), [])
+
+    # ------------------------------------------------------------- detection / mapping kill
+    def test_detection_and_mapping_restart_during_replay(self):
+        self.pipe = Pipeline(self.ros)
+        self.pipe.start_all()
+        client = WorldClient()
+        world_pid = self.pipe.pid('/world')
+        self.play = reliability.play(self.ros, self.bag, self.rate, loop=True)
+
+        def detections():
+            return sum(o['n_detections'] for o in client.snapshot().values())
+        _wait(lambda: len(client.get_all(confirmed_only=True)) >= 3, 60.0 / self.rate,
+              'three confirmed objects')
+        for node in ('/detection', '/mapping'):
+            self.pipe.sigkill(node)
+            time.sleep(2.0)                       # frames already on their way arrive
+            down = client.snapshot()
+            time.sleep(4.0)
+            still = client.snapshot()
+            self.assertEqual(still, down, 'the map changed while %s was down' % node)
+            self.assertEqual(self.pipe.pid('/world'), world_pid, 'the world node restarted')
+            self.pipe.start(node)
+            self.pipe.wait_ready(nodes=[node])
+            total = sum(o['n_detections'] for o in still.values())
+            _wait(lambda: detections() >= total + 20, 60.0 / self.rate,
+                  'the map to grow after %s came back (from %d detections)' % (node, total))
+            after = client.snapshot()
+            lost = [(i, o['label']) for i, o in still.items() if o['confirmed']
+                    and i not in after and fused_into(o, after) is None]
+            self.assertEqual(lost, [], 'confirmed objects lost after %s came back' % node)
+        self.assertEqual(self.pipe.pid('/world'), world_pid)
+        self.assertEqual(self._world_log_problems(), [])
+
+
+if __name__ == '__main__':
+    rostest.rosrun('semantic_mapping', 'faults', FaultsTest)
