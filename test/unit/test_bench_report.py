@@ -1,0 +1,101 @@
+"""bench/report.py: results.json / results.md / plots / README table from a few synthetic
+results files, with a failed script, a missing goal and a stale README block."""
+
+import json
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from bench import report  # noqa: E402
+from bench.common import record  # noqa: E402
+
+
+def _write(out_dir, script, records):
+    with open(os.path.join(out_dir, script + '.json'), 'w') as f:
+        json.dump({'machine': {'cpu': 'Test CPU', 'cores': 2, 'python': '3.8'}, 'records': records}, f)
+
+
+def _fixture(tmp_path):
+    out = tmp_path / 'out'
+    out.mkdir()
+    world = []
+    for stored, ms in ((10, 1.0), (100, 1.5), (1000, 2.5)):
+        world.append(record('update per object, merge same side, %d stored' % stored, 'ms',
+                            [ms, ms * 1.2, ms * 0.9], stored=stored))
+    for n, ms in ((1, 3.0), (5, 9.0), (10, 14.0)):      # grows slower than the object count
+        world.append(record('update per frame, %d objects, 1000 stored' % n, 'ms', [ms],
+                            objects_per_frame=n, stored=1000))
+    world.append(record('update per object, merge new side, 1000 stored', 'ms', [7.0], stored=1000))
+    _write(str(out), 'bench_world', world)
+    e2e = [record('offline lab, ground truth, ~3 objects per frame: frames/s', 'frames/s', [42.0]),
+           record('live dropped frames, input 30 Hz', 'frames', [0], input_hz=30.0, play_rate=1.0),
+           record('live dropped frames, input 60 Hz', 'frames', [12], input_hz=60.0, play_rate=2.0),
+           record('live mapped rate, input 30 Hz', 'frames/s', [30.0], input_hz=30.0),
+           record('live mapped rate, input 60 Hz', 'frames/s', [48.0], input_hz=60.0)]
+    _write(str(out), 'bench_e2e', e2e)
+    with open(str(out / report.STATUS_FILE), 'w') as f:
+        json.dump({'bench_mapping': {'status': 'failed', 'rc': 1, 'seconds': 3.0,
+                                     'error': 'Traceback ...\nValueError: boom'},
+                   'bench_world': {'status': 'ok', 'seconds': 20.0}}, f)
+    readme = tmp_path / 'README.md'
+    readme.write_text('# x\n\n## Benchmarks\n\n%s\nold table\n%s\n\n- a typed line\n'
+                      % (report.README_BEGIN, report.README_END))
+    bench_dir = tmp_path / 'bench'
+    bench_dir.mkdir()
+    return out, bench_dir, readme
+
+
+def test_report_from_synthetic_results(tmp_path):
+    out, bench_dir, readme = _fixture(tmp_path)
+    res = report.write_report(str(out), str(bench_dir), str(readme))
+
+    with open(str(bench_dir / 'results.json')) as f:
+        saved = json.load(f)
+    assert saved == json.loads(json.dumps(res))
+    assert saved['machine']['cpu'] == 'Test CPU'
+    assert {r['script'] for r in saved['records']} == {'bench_world', 'bench_e2e'}
+    for r in saved['records']:
+        assert {'name', 'unit', 'median', 'p90', 'n', 'params'} <= set(r)
+    assert saved['scripts']['bench_mapping']['status'] == 'failed'
+
+    goals = {g['what']: g for g in saved['goals']}
+    same = goals['World: update per object, 1000 stored (merge, same side)']
+    assert same['met'] is True and same['median'] == 2.5
+    assert goals['World: update per object, 1000 stored (merge, new face)']['met'] is False
+    assert goals['Mapping: per frame at 5 objects']['median'] is None      # script failed
+    assert goals['Offline mapper, ground-truth detector, ~3 objects per frame']['met'] is False
+    live30 = [g for g in saved['goals'] if g['what'].startswith('Live pipeline at 30 Hz')][0]
+    assert live30['met'] is True and live30['name'] == 'live dropped frames, input 30 Hz'
+    sub = [g for g in saved['goals'] if g['goal'] == 'sub-linear']
+    assert len(sub) == 1 and sub[0]['met'] is True and abs(sub[0]['median'] - 14.0 / 3.0) < 1e-9
+
+    md = (bench_dir / 'results.md').read_text()
+    assert '| update per object, merge same side, 1000 stored | 2.50 |' in md
+    assert '`bench_mapping`: failed' in md and 'ValueError: boom' in md
+    plots = sorted(os.listdir(str(bench_dir / 'plots')))
+    assert plots == ['live_drops.png', 'live_rate.png', 'world_vs_objects_per_frame.png',
+                     'world_vs_stored.png']               # no mapping records: no mapping plot
+    for p in plots:
+        with open(str(bench_dir / 'plots' / p), 'rb') as f:
+            assert f.read(8) == b'\x89PNG\r\n\x1a\n'
+
+    text = readme.read_text()
+    assert 'old table' not in text and '- a typed line' in text
+    assert text.count(report.README_END) == 1
+    assert '| World: update per object, 1000 stored (merge, same side) | world 44 ms per object |' \
+           ' ≤ 3 ms | 2.50 (2.90) ms | met |' in text
+    assert 'Not run to the end: `bench_mapping` (failed)' in text
+    report.write_report(str(out), str(bench_dir), str(readme))    # regenerating changes nothing
+    assert readme.read_text() == text
+
+
+def test_readme_block_goes_under_the_heading_when_no_markers(tmp_path):
+    readme = tmp_path / 'README.md'
+    readme.write_text('# x\n\n## Benchmarks\n\n- typed\n\n## Next\n')
+    assert report.update_readme(str(readme), report.README_BEGIN + '\nT\n' + report.README_END)
+    text = readme.read_text()
+    assert text.index(report.README_BEGIN) < text.index('- typed') < text.index('## Next')
+    assert not report.update_readme(str(readme), report.README_BEGIN + '\nT\n' + report.README_END)
