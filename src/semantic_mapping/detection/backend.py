@@ -29,12 +29,15 @@ class Backend:
         names: class names (index = class id).
         notes: start-up remarks for the node's log.
         stats: optional stage timing; a backend may time its own stages into it.
+        frame_warnings: problems with the last frame's output that did not stop it (the node
+            logs them, throttled); reset by every :meth:`infer`.
     """
 
     needs_instance_mask: bool = False
     names: List[str] = []
     notes: List[str] = []
     stats: Optional[StageStats] = None
+    frame_warnings: List[str] = []
 
     def infer(self, rgb: np.ndarray, instance_mask: Optional[np.ndarray]) -> List[Instance]:
         """Instances of one frame.
@@ -79,6 +82,24 @@ class OnnxBackend(Backend):
         decoded = self.model.segment(rgb, cfg.conf_threshold, cfg.iou_threshold,
                                      cfg.max_detections, self.allowed, cfg.mask_threshold,
                                      cfg.min_mask_pixels, stats=self.stats)
+        warnings = []
+        if decoded.nonfinite:
+            warnings.append('the network output %d NaN or infinite values (anchors or mask '
+                            'prototypes) this frame; they were dropped. A healthy YOLOv8-seg export never does this: '
+                            're-export the model (tools/export_model) or check an fp16/TensorRT '
+                            'conversion' % decoded.nonfinite)
+        if decoded.capped:
+            warnings.append('more than ~max_detections (%d) instances in this frame after NMS; '
+                            'kept the %d highest-scoring (raise ~max_detections or '
+                            '~conf_threshold)' % (cfg.max_detections, cfg.max_detections))
+        self.frame_warnings = warnings
+        if self.stats is not None:
+            if decoded.nonfinite:
+                self.stats.count('nonfinite_outputs', decoded.nonfinite)
+            if decoded.degenerate:
+                self.stats.count('degenerate_boxes', decoded.degenerate)
+            if decoded.capped:
+                self.stats.count('capped_frames')
         return decoded.to_instances(self.names)
 
     def describe(self) -> str:

@@ -369,6 +369,11 @@ class ByteTracker:
         self.tracked = [t for i, t in enumerate(self.tracked) if i not in drop_t]
         self.lost = [t for j, t in enumerate(self.lost) if j not in drop_l]
 
+    def reset(self) -> None:
+        """Forget every track (e.g. the image size changed); IDs keep counting up, so an ID is
+        never given to two objects."""
+        self.tracked, self.lost = [], []
+
     @property
     def tracks(self) -> List[Track]:
         """Tracked and lost tracks (for inspection)."""

@@ -30,6 +30,7 @@ from semantic_mapping.types import Instance
 
 PAD_VALUE = 114
 MAX_WH = 7680.0  # class offset for class-aware NMS, as Ultralytics
+BOX_LIMIT = 1e5  # model-input pixels; box corners are clipped to +-this before NMS
 
 
 @dataclasses.dataclass
@@ -113,6 +114,11 @@ class Decoded:
         boxes: (N, 4) int64 integer boxes x, y, w, h: the pixels (c, r) with x1 <= c < x2 and
             y1 <= r < y2, i.e. x = ceil(x1), w = ceil(x2) - ceil(x1).
         masks: N (h, w) bool masks, each cropped to its integer box.
+        nonfinite: anchors dropped because the network gave NaN or infinite class scores or
+            box values, plus non-finite mask prototype values (read as 0); a damaged model or
+            an fp16 overflow, 0 for a healthy model.
+        degenerate: detections dropped after NMS because their box has no area inside the image.
+        capped: NMS stopped at ``max_det`` with candidates left (more objects than allowed).
     """
 
     xyxy: np.ndarray
@@ -120,14 +126,17 @@ class Decoded:
     class_ids: np.ndarray
     boxes: np.ndarray
     masks: List[np.ndarray]
+    nonfinite: int = 0
+    degenerate: int = 0
+    capped: bool = False
 
     def __len__(self) -> int:
         return int(self.scores.shape[0])
 
     @staticmethod
-    def empty() -> 'Decoded':
+    def empty(nonfinite: int = 0) -> 'Decoded':
         return Decoded(np.zeros((0, 4), np.float32), np.zeros(0, np.float32),
-                       np.zeros(0, np.int64), np.zeros((0, 4), np.int64), [])
+                       np.zeros(0, np.int64), np.zeros((0, 4), np.int64), [], nonfinite)
 
     def to_instances(self, names: Sequence[str]) -> List[Instance]:
         """Untracked instances (track_id -1), labels from ``names`` (index = class id)."""
@@ -140,18 +149,22 @@ class Decoded:
         return out
 
 
-def nms(xyxy: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
+def nms(xyxy: np.ndarray, scores: np.ndarray, iou_threshold: float,
+        max_keep: Optional[int] = None) -> np.ndarray:
     """Greedy non-maximum suppression; indices kept, highest score first.
 
     Args:
-        xyxy: (N, 4) boxes; scores: (N,). A box is suppressed when its IoU with a kept,
-            higher-scoring box exceeds ``iou_threshold``.
+        xyxy: (N, 4) finite boxes; scores: (N,) finite. A box is suppressed when its IoU with a
+            kept, higher-scoring box exceeds ``iou_threshold``.
+        max_keep: stop once this many are kept (the same first ``max_keep`` as a full run, in
+            at most ``max_keep`` iterations however many candidates there are).
     """
     order = np.argsort(-scores, kind='stable')
     x1, y1, x2, y2 = (xyxy[:, k] for k in range(4))
     area = (x2 - x1) * (y2 - y1)
     keep = []
-    while order.size:
+    limit = len(order) if max_keep is None else max(int(max_keep), 0)
+    while order.size and len(keep) < limit:
         i = order[0]
         keep.append(i)
         rest = order[1:]
@@ -282,22 +295,41 @@ def decode(output0: np.ndarray, output1: np.ndarray, lb: Letterbox, conf_thresho
                          % (pred.shape[0], nm))
     cls_scores = pred[4:4 + nc]
     conf = cls_scores.max(axis=0)  # a row-wise reduction: much faster than argmax over axis 0
+    # NaN never passes the threshold; +inf would, so candidates must be finite in score and box
     idx = np.flatnonzero(conf > conf_threshold)
+    finite = np.isfinite(conf)
+    nonfinite = int(conf.size - np.count_nonzero(finite))
+    if idx.size:
+        ok = np.isfinite(conf[idx]) & np.isfinite(pred[:4, idx]).all(axis=0)
+        if not ok.all():
+            nonfinite += int(np.count_nonzero(finite[idx] & ~ok))
+            idx = idx[ok]
     best = cls_scores[:, idx].argmax(axis=0).astype(np.int64)
     if allowed_classes is not None:
         ok = np.isin(best, np.asarray(list(allowed_classes), dtype=np.int64))
         idx, best = idx[ok], best[ok]
     if idx.size == 0:
-        return Decoded.empty()
-    conf = conf[idx].astype(np.float32)
+        return Decoded.empty(nonfinite)
+    conf = np.minimum(conf[idx].astype(np.float32), np.float32(1.0))
     cx, cy, bw, bh = (pred[k, idx].astype(np.float32) for k in range(4))
     xyxy = np.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], axis=1)
+    # absurd (finite) sizes would make areas infinite and IoUs NaN; no real box comes near this
+    np.clip(xyxy, -BOX_LIMIT, BOX_LIMIT, out=xyxy)
     kept = nms(xyxy + (best.astype(np.float32) * np.float32(MAX_WH))[:, None], conf,
-               iou_threshold)[:max_det]
+               iou_threshold, max_det)
     xyxy_img = lb.boxes_to_image(xyxy[kept])
     coeffs = pred[4 + nc:, idx[kept]].T
+    if not np.isfinite(coeffs).all():
+        coeffs = np.nan_to_num(coeffs, nan=0.0, posinf=0.0, neginf=0.0)
+    if not np.isfinite(protos).all():  # one NaN would spread over every mask resized through it
+        nonfinite += int(protos.size - np.count_nonzero(np.isfinite(protos)))
+        protos = np.nan_to_num(protos, nan=0.0, posinf=0.0, neginf=0.0)
     boxes, masks = masks_in_boxes(protos, coeffs, xyxy_img, lb, mask_threshold)
-    good = np.array([m.sum() >= min_mask_pixels for m in masks], dtype=bool)
+    area = boxes[:, 2] * boxes[:, 3]
+    pixels = np.array([np.count_nonzero(m) for m in masks], dtype=np.int64)
+    good = (area > 0) & (pixels >= min_mask_pixels)
     sel = np.flatnonzero(good)
+    degenerate = int(np.count_nonzero(area == 0))
     return Decoded(xyxy=xyxy_img[sel], scores=conf[kept][sel], class_ids=best[kept][sel],
-                   boxes=boxes[sel], masks=[masks[i] for i in sel])
+                   boxes=boxes[sel], masks=[masks[i] for i in sel], nonfinite=nonfinite,
+                   degenerate=degenerate, capped=bool(len(kept) >= max_det and idx.size > max_det))

@@ -56,24 +56,67 @@ def parse_names(value: Any) -> Optional[List[str]]:
     return None
 
 
+def _ort_version() -> str:
+    try:
+        import onnxruntime
+        return str(onnxruntime.__version__)
+    except ImportError:  # pragma: no cover - onnxruntime is a requirement
+        return '(not installed)'
+
+
 def _static(dim: Any) -> Optional[int]:
     return int(dim) if isinstance(dim, (int, np.integer)) and int(dim) > 0 else None
 
 
+GPU_HINT = ('to run on the GPU install the onnxruntime-gpu build that matches the CUDA and cuDNN '
+            'versions of this machine (pip uninstall onnxruntime; pip install onnxruntime-gpu) '
+            'and check nvidia-smi; to silence this, set ~providers: [CPUExecutionProvider]')
+
+
 def choose_providers(requested: Sequence[str], available: Sequence[str]) -> Tuple[List[str], List[str]]:
     """The requested execution providers that are available (CPU always last) and notes on
-    the ones that are not."""
+    the ones that are not.
+
+    A GPU provider (CUDA, TensorRT, ...) that is not available is a warning, not an error: the
+    node falls back to the CPU (slower, but the robot keeps mapping) and the note says so and
+    how to get the GPU back.
+    """
     chosen, notes = [], []
     for p in requested:
         if p in available:
             if p not in chosen:
                 chosen.append(p)
-        else:
-            notes.append('execution provider %s is not available in this onnxruntime (available: '
-                         '%s); skipped' % (p, ', '.join(available)))
+        elif p != 'CPUExecutionProvider':
+            notes.append('execution provider %s was requested but this onnxruntime %s does not have '
+                         'it (it has: %s); RUNNING ON THE CPU INSTEAD (several times slower); %s'
+                         % (p, _ort_version(), ', '.join(available), GPU_HINT))
     if 'CPUExecutionProvider' not in chosen:
         chosen.append('CPUExecutionProvider')
     return chosen, notes
+
+
+def signature_hint(ins: Sequence[Any], outs: Sequence[Any], meta: Dict[str, str]) -> str:
+    """What a model that is not a YOLOv8-seg export most likely is, and what to do ('' if no
+    guess); ``ins``/``outs`` are onnxruntime NodeArg lists."""
+    task = meta.get('task', '')
+    ranks = sorted(len(o.shape) for o in outs)
+    if task and task != 'segment':
+        return ('; its metadata says task %r: export a segmentation model (a *-seg.pt such as '
+                'yolov8n-seg.pt) with tools/export_model' % task)
+    if len(ins) != 1 or len(ins[0].shape) != 4:
+        return '; the node needs one image input [1, 3, H, W]'
+    if ranks == [2]:
+        return ('; this looks like a classification model (one [batch, classes] output): the node '
+                'needs a YOLOv8-seg model (yolov8n-seg.pt, tools/export_model)')
+    if ranks == [3]:
+        dims = [d for d in outs[0].shape[1:] if isinstance(d, int)]
+        if dims and max(dims) <= 1000 and min(dims) in (6, 7):
+            return ('; this looks like an export with built-in NMS (nms=True / end2end): export '
+                    'with nms=False (tools/export_model does)')
+        return ('; this looks like a YOLOv8 detection model (boxes and classes, no mask '
+                'prototypes output): the node needs a segmentation export (*-seg.pt, '
+                'tools/export_model)')
+    return ''
 
 
 class YoloSegmenter:
@@ -128,6 +171,14 @@ class YoloSegmenter:
                              % (model_path, text.strip().splitlines()[0] if text.strip() else
                                 type(exc).__name__, hint, EXPECTED))
         self.providers = list(self.session.get_providers())
+        failed = [p for p in chosen if p not in self.providers]
+        if failed:
+            # onnxruntime falls back quietly when a provider it has cannot start (no GPU, wrong
+            # driver or CUDA/cuDNN libraries missing)
+            self.notes.append('execution provider(s) %s could not be started (onnxruntime logged '
+                              'why above: usually no GPU visible, a driver or CUDA/cuDNN library '
+                              'mismatch); RUNNING ON %s INSTEAD; %s'
+                              % (', '.join(failed), ', '.join(self.providers), GPU_HINT))
         meta: Dict[str, str] = dict(self.session.get_modelmeta().custom_metadata_map or {})
         self.metadata = meta
         self._check_signature(model_path, meta)
@@ -150,15 +201,15 @@ class YoloSegmenter:
         found = 'inputs %s, outputs %s' % ([(i.name, i.shape) for i in ins],
                                            [(o.name, o.shape) for o in outs])
         if len(ins) != 1 or len(ins[0].shape) != 4 or len(outs) != 2:
-            raise ModelError('%s is not a YOLOv8-seg export: found %s; expected %s'
-                             % (path, found, EXPECTED))
+            raise ModelError('%s is not a YOLOv8-seg export: found %s%s; expected %s'
+                             % (path, found, signature_hint(ins, outs, meta), EXPECTED))
         inp = ins[0]
         if inp.type != 'tensor(float)':
             raise ModelError('%s input is %s; expected float32: %s' % (path, inp.type, EXPECTED))
         by_rank = {len(o.shape): o for o in outs}
         if set(by_rank) != {3, 4}:
-            raise ModelError('%s is not a YOLOv8-seg export: found %s; expected %s'
-                             % (path, found, EXPECTED))
+            raise ModelError('%s is not a YOLOv8-seg export: found %s%s; expected %s'
+                             % (path, found, signature_hint(ins, outs, meta), EXPECTED))
         det, proto = by_rank[3], by_rank[4]
         self.input_name = inp.name
         self.output_names = [det.name, proto.name]

@@ -22,7 +22,8 @@ reported with a throttled error and the frame is skipped.
 from __future__ import annotations
 
 import threading
-from typing import List, Optional, Tuple
+import time
+from typing import Callable, Dict, List, Optional, Tuple
 
 import message_filters
 import numpy as np
@@ -44,28 +45,57 @@ from semantic_mapping.types import Instance
 Frame = Tuple[Image, Image, CameraInfo, Optional[Image]]
 
 
+TOPICS = {'color': '~color', 'depth': '~depth', 'camera_info': '~camera_info',
+          'instance_mask': '~instance_mask'}
+
+
 class FrameProcessor:
     """Messages of one frame -> DetectionArray (no publishers; usable without a master).
 
-    Raises :class:`ConversionError` with what is wrong and what to do on bad input.
+    Raises :class:`ConversionError` with what is wrong (and on which topic) and what to do on
+    bad input; the next good frame is processed normally. When the colour image size changes
+    the tracks are restarted (their boxes belong to the old size; IDs keep counting up).
+
+    Args:
+        topics: role (``color``, ``depth``, ``camera_info``, ``instance_mask``) -> topic name used
+            in error messages (default: the private names).
+
+    Attributes:
+        warnings: problems with the last frame that did not stop it (size change, network output
+            with NaN, more instances than ``max_detections``); the node logs them, throttled.
     """
 
-    def __init__(self, backend: Backend, cfg: DetectionConfig, stats: StageStats):
+    def __init__(self, backend: Backend, cfg: DetectionConfig, stats: StageStats,
+                 topics: Optional[Dict[str, str]] = None):
         self.stats = stats
+        self.backend = backend
         self.pipeline = DetectionPipeline(backend, cfg.tracker, stats)
         self.needs_instance_mask = bool(backend.needs_instance_mask)
+        self.topics = dict(TOPICS, **(topics or {}))
+        self.size: Optional[Tuple[int, int]] = None
+        self.warnings: List[str] = []
+
+    def _read(self, role: str, fn: Callable[[Image], np.ndarray], msg: Image) -> np.ndarray:
+        try:
+            return fn(msg)
+        except ConversionError as exc:
+            raise ConversionError('%s: %s' % (self.topics[role], exc))
 
     def convert(self, color: Image, depth: Image, info: CameraInfo, mask: Optional[Image]
                 ) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         """(H, W, 3) uint8 RGB and the optional (H, W) int32 instance mask, checked."""
-        rgb = image_to_rgb(color)
+        rgb = self._read('color', image_to_rgb, color)
         h, w = rgb.shape[:2]
-        d = image_to_depth(depth)
+        d = self._read('depth', image_to_depth, depth)
         if d.shape != (h, w):
             raise ConversionError('depth image is %dx%d but the colour image is %dx%d; publish depth '
                                   'registered to colour (e.g. aligned_depth_to_color)'
                                   % (d.shape[1], d.shape[0], w, h))
-        intr = intrinsics_from_camera_info(info)
+        try:
+            intr = intrinsics_from_camera_info(info)
+        except ConversionError as exc:
+            raise ConversionError('%s: %s; publish the colour camera\'s calibrated camera_info'
+                                  % (self.topics['camera_info'], exc))
         if (intr.width, intr.height) != (w, h):
             raise ConversionError('camera_info is for %dx%d but the colour image is %dx%d; remap '
                                   '~camera_info to the colour camera\'s info'
@@ -73,11 +103,12 @@ class FrameProcessor:
         inst_mask = None
         if self.needs_instance_mask:
             if mask is None:
-                raise ConversionError('the backend needs ~instance_mask but none arrived')
+                raise ConversionError('the backend needs %s but none arrived'
+                                      % self.topics['instance_mask'])
             if mask.encoding != '32SC1':
-                raise ConversionError('instance mask encoding is %r; expected 32SC1 instance ids'
-                                      % mask.encoding)
-            inst_mask = image_to_numpy(mask)
+                raise ConversionError('%s: instance mask encoding is %r; expected 32SC1 instance '
+                                      'ids' % (self.topics['instance_mask'], mask.encoding))
+            inst_mask = self._read('instance_mask', image_to_numpy, mask)
             if inst_mask.shape != (h, w):
                 raise ConversionError('instance mask is %dx%d but the colour image is %dx%d'
                                       % (inst_mask.shape[1], inst_mask.shape[0], w, h))
@@ -90,7 +121,17 @@ class FrameProcessor:
         """The DetectionArray of one frame, with the RGB image and tracked instances."""
         with self.stats.time('convert'):
             rgb, inst_mask = self.convert(color, depth, info, mask)
+        self.warnings = []
+        size = (rgb.shape[1], rgb.shape[0])
+        if self.size is not None and size != self.size:
+            self.pipeline.tracker.reset()
+            self.stats.count('size_changes')
+            self.warnings.append('%s: image size changed from %dx%d to %dx%d; tracks restarted '
+                                 '(one camera stream per node)' % ((self.topics['color'],)
+                                                                  + self.size + size))
+        self.size = size
         tracked = self.pipeline.process(rgb, inst_mask)
+        self.warnings.extend(getattr(self.backend, 'frame_warnings', None) or [])
         with self.stats.time('message'):
             msg = DetectionArray()
             msg.header = color.header
@@ -106,7 +147,9 @@ class DetectionNode:
     def __init__(self, cfg: DetectionConfig, backend: Backend):
         self.cfg = cfg
         self.stats = StageStats()
-        self.processor = FrameProcessor(backend, cfg, self.stats)
+        self.processor = FrameProcessor(backend, cfg, self.stats,
+                                        {k: '%s (%s)' % (v, rospy.resolve_name(v))
+                                         for k, v in TOPICS.items()})
         self.name = rospy.get_name()
         rospy.loginfo('%s: %s', self.name, backend.describe())
         for note in getattr(backend, 'notes', []) or []:
@@ -117,6 +160,7 @@ class DetectionNode:
         self._pending: Optional[Frame] = None
         self._seq = 0
         self._frames = 0
+        self._warned: Dict[str, Tuple[float, int]] = {}
         self._worker = threading.Thread(target=self._run, name='detection_worker', daemon=True)
         self._worker.start()
         big = 1 << 24
@@ -164,6 +208,8 @@ class DetectionNode:
         with self.stats.time('callback'):
             msg, rgb, tracked = self.processor.process(color, depth, info, mask)
             self.pub.publish(msg)
+        for warning in self.processor.warnings:
+            self._warn_throttled(warning)
         self._frames += 1
         if self.debug_pub.get_num_connections() > 0:
             with self.stats.time('debug_image'):
@@ -171,6 +217,19 @@ class DetectionNode:
                                                       color.header))
         if self.cfg.log_every > 0 and self._frames % self.cfg.log_every == 0:
             rospy.loginfo('%s: %d frames; %s', self.name, self._frames, self.stats.format())
+
+    def _warn_throttled(self, text: str, period: float = 10.0) -> None:
+        """logwarn at most once per ``period`` per kind of warning (its text up to the first
+        digit), so that one recurring problem does not hide another."""
+        key = text[:next((i for i, ch in enumerate(text) if ch.isdigit()), len(text))]
+        now = time.monotonic()
+        last, hidden = self._warned.get(key, (float('-inf'), 0))
+        if now - last < period:
+            self._warned[key] = (last, hidden + 1)
+            return
+        self._warned[key] = (now, 0)
+        rospy.logwarn('%s: %s%s' % (self.name, text, ' (%d more like this in the last %.0f s)'
+                                    % (hidden, period) if hidden else ''))
 
     def _shutdown(self) -> None:
         with self._cond:
