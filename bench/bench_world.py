@@ -1,16 +1,25 @@
-"""World model benchmark: update time per object and per frame (5 objects per frame) with 10,
-100 and 1000 objects stored, Query and GetAll latency at 1000 objects, memory per object.
+"""World model benchmark (issue 9): update time per object and per frame with 10, 100, 1000
+and 5000 objects stored; frame cost vs objects per frame (1, 2, 5, 10); Query and GetAll
+latency with and without clouds, in the core and through the service's message path; memory
+per object.
 
 Objects are synthetic, seeded: boxes of COCO-like furniture sizes whose visible faces are
 sampled at the default voxel size (0.03 m) with 4 mm noise, on a grid 1.5 m apart. A frame
-re-observes five stored objects (the merge path: KD-tree, Dice, cleaning, box) from the side
-first seen (steady state) or from another side (a new face), or shows five new objects (the
-insert path). Run: ``scripts/rosenv.sh .venv/bin/python
-bench/bench_world.py`` (``OMP_NUM_THREADS=1`` as the node's launch file sets).
+re-observes stored objects (the merge path: KD-tree, Dice, cleaning, box) from the side first
+seen (``same side``: the steady state of a stream, every frame re-observes what is in view) or
+from another side (``new side``: exploration, a whole new face is merged in; each object of the
+map is shown its new side once), or shows new objects (``insert``; removed again untimed, so the
+map keeps its size). Every record has its wall time and, as ``... (CPU time)``, the process CPU
+time, which on a shared machine shows the cost without the waiting for other processes.
+
+Run: ``scripts/rosenv.sh .venv/bin/python bench/bench_world.py`` (``OMP_NUM_THREADS=1`` as the
+node's launch file sets); about 2-3 minutes on a 2-core VM. Records go to
+``bench/out/bench_world.json`` (``bench.common``).
 """
 
 from __future__ import annotations
 
+import io
 import os
 import sys
 import time
@@ -32,7 +41,11 @@ SIZES = {'chair': (0.5, 0.5, 0.9), 'dining table': (1.2, 0.8, 0.75), 'tv': (1.0,
 LABELS = sorted(SIZES)
 STEP = 0.03
 SPACING = 1.5
-FRAME = 5
+COLUMNS = 40            # objects per grid row
+FRAME = 5               # objects per frame where not varied
+STORED = (10, 100, 1000, 5000)
+PER_FRAME = (1, 2, 5, 10)
+FRAMES = 20             # timed frames per measurement
 
 
 def view(center, size, sides, rng):
@@ -42,9 +55,10 @@ def view(center, size, sides, rng):
 
 
 def observation(i, rng, sides):
+    """An observation of grid object ``i`` showing its faces ``sides``."""
     label = LABELS[i % len(LABELS)]
     size = SIZES[label]
-    gx, gy = i % 40, i // 40
+    gx, gy = i % COLUMNS, i // COLUMNS
     center = np.array([gx * SPACING, gy * SPACING, size[2] / 2])
     pts = view(center, size, sides, rng)
     return ObjectRecord(label=label, class_id=LABELS.index(label), score=float(rng.uniform(0.5, 1)),
@@ -57,8 +71,7 @@ BACK = [(0, 1), (2, 1), (1, -1)]        # another side: shares the top and -y fa
 
 
 def measure2(fn, repeat, warmup=0, setup=None):
-    """Like bench.common.measure, but returns (wall, cpu) seconds per call: on a shared machine
-    the process CPU time shows the cost without the waiting for other processes."""
+    """Like bench.common.measure, but returns (wall, cpu) seconds per call."""
     cpu = []
 
     def wrapped():
@@ -70,11 +83,13 @@ def measure2(fn, repeat, warmup=0, setup=None):
 
 
 def add(records, name, wall, cpu, scale=1.0, **params):
+    """A wall-time and a CPU-time record (ms, divided by ``scale``)."""
     records.append(record(name, 'ms', wall * 1e3 / scale, **params))
     records.append(record(name + ' (CPU time)', 'ms', cpu * 1e3 / scale, **params))
 
 
 def build(n, rng, merge_mode='incremental'):
+    """A map of ``n`` objects, each seen once from FRONT (FRAME per frame)."""
     world = WorldModel(WorldConfig(merge_mode=merge_mode))
     for start in range(0, n, FRAME):
         world.update([observation(i, rng, FRONT) for i in range(start, min(n, start + FRAME))],
@@ -82,96 +97,190 @@ def build(n, rng, merge_mode='incremental'):
     return world
 
 
-def main():
-    rng = np.random.default_rng(0)
-    records = []
-    pool = {}
-    for n in (10, 100, 1000):
+class Frames:
+    """Frames of ``k`` observations each, replayed in turn (each at a new stamp)."""
+
+    def __init__(self, world, frames, expect, stamp0):
+        self.world, self.frames, self.expect = world, frames, expect
+        self.i, self.stamp0 = 0, stamp0
+        self.inserted = []
+
+    def run(self):
+        frame = self.frames[self.i % len(self.frames)]
+        r = self.world.update(frame, stamp=self.stamp0 + self.i)
+        self.i += 1
+        if self.expect == 'merged':
+            assert len(r.merged) == len(frame), r
+        else:
+            assert len(r.inserted) == len(frame), r
+            self.inserted.extend(r.inserted)
+
+    def undo(self):
+        self.world.remove(self.inserted)
+        self.inserted.clear()
+
+
+def merge_frames(n, k, rng, sides, count):
+    """``count`` frames of ``k`` distinct stored objects of a map of ``n``; with BACK, the
+    objects of all frames together are distinct where the map is large enough (each shows its
+    new side once)."""
+    if sides is BACK and n >= k * count:
+        ids = rng.choice(n, k * count, replace=False).reshape(count, k)
+    else:
+        ids = np.stack([rng.choice(n, k, replace=False) for _ in range(count)])
+    return [[observation(int(i), rng, sides) for i in row] for row in ids]
+
+
+def insert_frames(n, k, rng, count):
+    """Frames of ``k`` new objects beyond the map's grid rows."""
+    start = (n // COLUMNS + 2) * COLUMNS
+    return [[observation(start + k * j + m, rng, FRONT) for m in range(k)] for j in range(count)]
+
+
+def bench_updates(records, rng):
+    """Update cost per frame (FRAME objects) and per object vs stored objects."""
+    worlds = {}
+    for n in STORED:
+        t0 = time.perf_counter()
         world = build(n, rng)
-        # re-observations of 5 stored objects per frame: from the side they were first seen
-        # from (the steady state of a stream: every frame re-observes what is in view), and
-        # from another side (exploration: a whole new face is merged in)
+        print('built %d objects in %.1f s' % (n, time.perf_counter() - t0), flush=True)
         for kind, sides in (('same side', FRONT), ('new side', BACK)):
-            frames = [[observation(int(i), rng, sides) for i in rng.choice(n, FRAME,
-                                                                            replace=False)]
-                      for _ in range(30)]
-            it = iter(range(10 ** 9))
+            f = Frames(world, merge_frames(n, FRAME, rng, sides, FRAMES), 'merged', 1e4)
+            wall, cpu = measure2(f.run, repeat=FRAMES)
+            add(records, 'world update per frame, merge %s, %d stored' % (kind, n), wall, cpu,
+                stored=n, objects_per_frame=FRAME, path='merge ' + kind)
+            add(records, 'world update per object, merge %s, %d stored' % (kind, n), wall, cpu,
+                scale=FRAME, stored=n, objects_per_frame=FRAME, path='merge ' + kind)
+        f = Frames(world, insert_frames(n, FRAME, rng, FRAMES), 'inserted', 2e4)
+        wall, cpu = measure2(f.run, repeat=FRAMES, warmup=2, setup=f.undo)
+        f.undo()
+        add(records, 'world update per object, insert, %d stored' % n, wall, cpu, scale=FRAME,
+            stored=n, objects_per_frame=FRAME, path='insert')
+        records.append(record('world arrays per object, %d stored' % n, 'kB',
+                              [world.memory_bytes() / max(len(world), 1) / 1024], stored=n))
+        worlds[n] = world
+    return worlds
 
-            def merge_frame():
-                k = next(it)
-                r = world.update(frames[k % len(frames)], stamp=1e4 + k)
-                assert len(r.merged) == FRAME, r
-            wall, cpu = measure2(merge_frame, repeat=30)
-            add(records, 'update per frame, merge %s (5 objects), %d stored' % (kind, n), wall,
-                cpu, stored=n)
-            add(records, 'update per object, merge %s, %d stored' % (kind, n), wall, cpu,
-                scale=FRAME, stored=n)
 
-        # new objects far from the map (insert path); removed again so the size stays n
-        new = [[observation(10 ** 4 + 5 * k + j, rng, FRONT) for j in range(FRAME)]
-               for k in range(30)]
-        it2 = iter(range(10 ** 9))
-        inserted = []
+def bench_per_frame(records, world, rng):
+    """Frame cost vs objects per frame at 1000 stored (steady state and inserts), and the
+    ratio frame(k) / (k x frame(1)): below 1 = sub-linear."""
+    n = len(world)
+    for kind, path in (('merge same side', 'merged'), ('insert', 'inserted')):
+        base = None
+        for k in PER_FRAME:
+            if path == 'merged':
+                f = Frames(world, merge_frames(n, k, rng, FRONT, FRAMES), path, 3e4)
+                wall, cpu = measure2(f.run, repeat=FRAMES)
+            else:
+                f = Frames(world, insert_frames(n, k, rng, FRAMES), path, 4e4)
+                wall, cpu = measure2(f.run, repeat=FRAMES, warmup=2, setup=f.undo)
+                f.undo()
+            add(records, 'world update per frame, %s, %d objects per frame, %d stored'
+                % (kind, k, n), wall, cpu, stored=n, objects_per_frame=k, path=kind)
+            if base is None:
+                base = (np.median(wall), np.median(cpu))
+            else:
+                records.append(record(
+                    'world frame cost ratio, %s, %d vs 1 objects per frame (< 1 = sub-linear)'
+                    % (kind, k), 'ratio', [np.median(cpu) / (k * base[1])], stored=n,
+                    objects_per_frame=k, path=kind, clock='cpu',
+                    wall_ratio=float(np.median(wall) / (k * base[0]))))
 
-        def insert_frame():
-            r = world.update(new[next(it2) % len(new)], stamp=2e4)
-            inserted.extend(r.inserted)
 
-        def undo():
-            world.remove(inserted)
-            inserted.clear()
-        wall, cpu = measure2(insert_frame, repeat=30, warmup=3, setup=undo)
-        add(records, 'update per object, insert, %d stored' % n, wall, cpu, scale=FRAME,
-            stored=n)
-        pool[n] = world
-
-    # the thesis' merge (re-clean the whole concatenated cloud) for comparison
+def bench_full_merge(records, rng):
+    """The thesis' merge (re-clean the whole concatenated cloud) for comparison."""
     world = build(1000, rng, merge_mode='full')
     for kind, sides in (('same side', FRONT), ('new side', BACK)):
-        frames = [[observation(int(i), rng, sides) for i in rng.choice(1000, FRAME, replace=False)]
-                  for _ in range(15)]
-        it3 = iter(range(10 ** 9))
-        wall, cpu = measure2(lambda: world.update(frames[next(it3) % len(frames)], stamp=3e4),
-                             repeat=15)
-        add(records, 'update per object, merge %s, 1000 stored, merge_mode full' % kind, wall,
-            cpu, scale=FRAME, stored=1000)
+        f = Frames(world, merge_frames(1000, FRAME, rng, sides, 10), 'merged', 3e4)
+        wall, cpu = measure2(f.run, repeat=10)
+        add(records, 'world update per object, merge %s, 1000 stored, merge_mode full' % kind,
+            wall, cpu, scale=FRAME, stored=1000, objects_per_frame=FRAME,
+            path='merge ' + kind, merge_mode='full')
 
-    world = pool[1000]
-    extent = 40 * SPACING
-    centers = rng.uniform(0, extent, (200, 3)) * [1, 1 / 1.6, 0]
-    ci = iter(range(10 ** 9))
-    wall, cpu = measure2(lambda: world.query(centers[next(ci) % 200], 2.0), repeat=200, warmup=10)
-    add(records, 'query radius 2 m, 1000 stored', wall, cpu, stored=1000)
-    wall, cpu = measure2(lambda: world.get_all(), repeat=30, warmup=3)
-    add(records, 'get_all, 1000 stored', wall, cpu, stored=1000)
-    try:  # what the service adds: the messages (no clouds / with clouds)
+
+def bench_reads(records, worlds, rng):
+    """Query (radius 2 m) and GetAll, core and with the response messages built and
+    serialized as the service does, with and without clouds."""
+    try:
         from semantic_mapping.ros.conversions import object_to_msg
-        t = measure(lambda: [object_to_msg(o, False) for o in world.get_all()], repeat=10,
-                    warmup=2)
-        records.append(record('get_all + messages, no clouds, 1000 stored', 'ms', t * 1e3, stored=1000))
-        res = world.query(centers[0], 2.0)
-        t = measure(lambda: [object_to_msg(o, False) for o in world.query(centers[0], 2.0)],
-                    repeat=100, warmup=5)
-        records.append(record('query + messages, no clouds, 1000 stored', 'ms', t * 1e3, stored=1000,
-                              found=len(res)))
+        from semantic_mapping.srv import GetAllObjectsResponse, QueryObjectsResponse
     except ImportError:
+        object_to_msg = None
         print('(ROS messages not importable: run through scripts/rosenv.sh for the message '
-              'timings)')
+              'path timings)')
 
-    # memory: everything a stored object holds, measured with tracemalloc while building
+    def serialized(resp):
+        buf = io.BytesIO()
+        resp.serialize(buf)
+        return buf.tell()
+
+    for n in (1000, 5000):
+        world = worlds[n]
+        world.get_all()          # the reported clouds are cached after the first read
+        rows = (n + COLUMNS - 1) // COLUMNS
+        centers = np.column_stack([rng.uniform(0, COLUMNS * SPACING, 200),
+                                   rng.uniform(0, rows * SPACING, 200), np.zeros(200)])
+        ci = iter(range(10 ** 9))
+        found = [len(world.query(c, 2.0)) for c in centers[:20]]
+        wall, cpu = measure2(lambda: world.query(centers[next(ci) % 200], 2.0), repeat=200,
+                             warmup=10)
+        add(records, 'query radius 2 m, core, %d stored' % n, wall, cpu, stored=n,
+            mean_found=float(np.mean(found)))
+        wall, cpu = measure2(world.get_all, repeat=10 if n <= 1000 else 5, warmup=1)
+        add(records, 'get_all, core, %d stored' % n, wall, cpu, stored=n)
+        if object_to_msg is None:
+            continue
+        for clouds in (False, True):
+            tag = 'with clouds' if clouds else 'no clouds'
+
+            def query_srv():
+                objs = world.query(centers[next(ci) % 200], 2.0)
+                return serialized(QueryObjectsResponse(
+                    objects=[object_to_msg(o, clouds) for o in objs], success=True, message=''))
+            wall, cpu = measure2(query_srv, repeat=100, warmup=5)
+            add(records, 'query radius 2 m + response message, %s, %d stored' % (tag, n), wall,
+                cpu, stored=n, include_clouds=clouds)
+            if clouds and n > 1000:
+                continue          # ~120 MB per response; the 1000-object figure scales
+
+            def get_all_srv():
+                return serialized(GetAllObjectsResponse(
+                    objects=[object_to_msg(o, clouds) for o in world.get_all()]))
+            size = get_all_srv()
+            wall, cpu = measure2(get_all_srv, repeat=3 if clouds else 5, warmup=1)
+            add(records, 'get_all + response message, %s, %d stored' % (tag, n), wall, cpu,
+                stored=n, include_clouds=clouds, response_MB=size / 1e6)
+
+
+def bench_memory(records, rng):
+    """Everything a stored object holds (Python objects included), traced while building."""
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
     world = build(1000, np.random.default_rng(1))
-    for k in range(20):   # and merged views, so the clouds are full objects
+    for k in range(20):   # and merged views, so some clouds are full objects
         world.update([observation(int(i), rng, BACK) for i in range(5 * k, 5 * k + 5)],
                      stamp=1e4 + k)
     used = tracemalloc.get_traced_memory()[0] - base
     tracemalloc.stop()
     n_points = sum(len(o.points) for o in world.get_all())
-    records.append(record('memory per object, 1000 stored', 'kB', [used / 1000 / 1024], stored=1000,
-                          mean_points=n_points / 1000.0,
+    records.append(record('world memory per object, 1000 stored', 'kB', [used / 1000 / 1024],
+                          stored=1000, mean_points=n_points / 1000.0,
                           array_kB=world.memory_bytes() / 1000 / 1024))
-    records.append(record('load average during the run', '1-min', [os.getloadavg()[0]]))
+
+
+def main():
+    rng = np.random.default_rng(0)
+    records = []
+    t0 = time.perf_counter()
+    worlds = bench_updates(records, rng)
+    bench_per_frame(records, worlds[1000], rng)
+    bench_full_merge(records, rng)
+    bench_reads(records, worlds, rng)
+    worlds.clear()
+    bench_memory(records, rng)
+    records.append(record('load average during the world benchmark', '1-min',
+                          [os.getloadavg()[0]], seconds=time.perf_counter() - t0))
     write_results('bench_world', records)
 
 
