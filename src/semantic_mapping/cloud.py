@@ -2,8 +2,10 @@
 
 Every function takes and returns points as an (N, 3) float32 array in metres (any frame; the
 operations are frame-independent) and never raises for empty, tiny or degenerate input. Rows
-with a NaN or an infinite coordinate are dropped before any filter. Filtering uses Open3D
-(thesis 4.1.3, 4.2.1, 4.2.2); the box is Open3D's minimal oriented bounding box (thesis 4.4).
+with a NaN or an infinite coordinate are dropped before any filter. Voxel downsampling
+(thesis 4.1.3) and the box (Open3D's minimal oriented bounding box, thesis 4.4) are Open3D's;
+the outlier filters (4.2.1, 4.2.2) follow Open3D's definitions exactly but run on one scipy
+cKDTree k-nearest-neighbour query that serves both (Open3D builds a tree and searches twice).
 
 Typical use (mapping of one detection, merging of two observations in the world model)::
 
@@ -12,9 +14,9 @@ Typical use (mapping of one detection, merging of two observations in the world 
     if points.shape[0] >= cfg.min_points:
         box = oriented_box(points)
 
-Open3D parallelizes its neighbour searches with OpenMP. On a small, shared CPU (the robot's
-2-4 cores run the detector too) the OpenMP threads spin against each other and the filters get
-~10x slower; the nodes' launch files set ``OMP_NUM_THREADS=1`` for that reason.
+Open3D parallelizes some loops with OpenMP. On a small, shared CPU (the robot's 2-4 cores run
+the detector too) the OpenMP threads spin against each other and get ~10x slower; the nodes'
+launch files set ``OMP_NUM_THREADS=1`` for that reason. The cKDTree queries are single-threaded.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 import open3d as o3d
+from scipy.spatial import cKDTree
 
 from semantic_mapping.types import OrientedBox
 
@@ -119,14 +122,54 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     return _from_o3d(_to_o3d(pts).voxel_down_sample(float(voxel)))
 
 
+def _knn(pts: np.ndarray, k: int) -> Tuple[cKDTree, np.ndarray, np.ndarray]:
+    """(tree, distances (N, k), indices (N, k)) of the k nearest points of each (N, 3) point,
+    the point itself included (distance 0), nearest first; 1 <= k <= N. Float64 like Open3D's
+    own search; single-threaded."""
+    tree = cKDTree(np.asarray(pts, dtype=np.float64))
+    d, i = tree.query(tree.data, k=k)
+    if k == 1:
+        d, i = d[:, None], i[:, None]
+    return tree, d, i
+
+
+def _sor_mask(avg: np.ndarray, std_ratio: float) -> np.ndarray:
+    """Open3D's statistical outlier test on the (N,) mean neighbour distances (self included):
+    threshold = mean + ``std_ratio`` * std over the points (std with N - 1); a point is kept
+    when its mean distance is > 0 and below the threshold. Returns the (N,) bool keep mask."""
+    n = avg.shape[0]
+    pos = avg > 0.0
+    mean = float(avg[pos].sum()) / n
+    sq = float(np.square(avg[pos] - mean).sum())
+    std = np.sqrt(sq / (n - 1)) if n > 1 else 0.0
+    return pos & (avg < mean + float(std_ratio) * std)
+
+
+def _ror_mask(tree: cKDTree, dist: np.ndarray, index: np.ndarray, keep: np.ndarray,
+              nb_points: int, radius: float) -> np.ndarray:
+    """Points of ``keep`` with more than ``nb_points`` points of ``keep`` (themselves included)
+    within ``radius``, from the k-nearest lists; a point whose whole list lies within the
+    radius and that is not already decided gets an exact ball query."""
+    near = (dist <= radius) & keep[index]
+    count = near.sum(axis=1)
+    out = keep & (count > nb_points)
+    unsure = np.flatnonzero(keep & ~out & (dist[:, -1] <= radius))
+    if unsure.size:
+        for j, nbrs in zip(unsure, tree.query_ball_point(tree.data[unsure], radius)):
+            out[j] = int(np.count_nonzero(keep[np.asarray(nbrs, dtype=np.int64)])) > nb_points
+    return out
+
+
 def statistical_outlier_removal(points: np.ndarray, nb_neighbors: int,
                                 std_ratio: float) -> np.ndarray:
     """Drop points whose mean distance to their ``nb_neighbors`` nearest neighbours exceeds the
     cloud's mean of that distance by more than ``std_ratio`` standard deviations.
 
-    Open3D's ``remove_statistical_outlier``. ``nb_neighbors`` <= 0 turns it off; a cloud with
-    fewer than 3 points is returned as is (no statistics); a cloud with at most
-    ``nb_neighbors`` points uses N - 1 neighbours.
+    Open3D's ``remove_statistical_outlier`` semantics (the point itself is one of the
+    neighbours, at distance 0; standard deviation with N - 1; kept when the mean distance is
+    > 0 and below ``mean + std_ratio * std``), with one scipy cKDTree query.
+    ``nb_neighbors`` <= 0 turns it off; a cloud with fewer than 3 points is returned as is (no
+    statistics); a cloud with at most ``nb_neighbors`` points uses N - 1 neighbours.
 
     Args:
         points: (N, 3) metres.
@@ -138,15 +181,15 @@ def statistical_outlier_removal(points: np.ndarray, nb_neighbors: int,
     n = pts.shape[0]
     if nb_neighbors <= 0 or n < 3:
         return pts
-    k = int(min(nb_neighbors, n - 1))
-    _, index = _to_o3d(pts).remove_statistical_outlier(nb_neighbors=k, std_ratio=float(std_ratio))
-    return pts[np.asarray(index, dtype=np.int64)]
+    _, d, _ = _knn(pts, int(min(nb_neighbors, n - 1)))
+    return pts[_sor_mask(d.mean(axis=1), std_ratio)]
 
 
 def radius_outlier_removal(points: np.ndarray, nb_points: int, radius: float) -> np.ndarray:
     """Keep the points that have at least ``nb_points`` other points within ``radius`` metres.
 
-    Open3D's ``remove_radius_outlier``. ``nb_points`` <= 0 or ``radius`` <= 0 turns it off.
+    Open3D's ``remove_radius_outlier`` semantics, with a scipy cKDTree. ``nb_points`` <= 0 or
+    ``radius`` <= 0 turns it off.
 
     Args:
         points: (N, 3) metres.
@@ -157,15 +200,19 @@ def radius_outlier_removal(points: np.ndarray, nb_points: int, radius: float) ->
     pts = as_points(points)
     if nb_points <= 0 or radius <= 0.0 or pts.shape[0] == 0:
         return pts
-    _, index = _to_o3d(pts).remove_radius_outlier(nb_points=int(nb_points), radius=float(radius))
-    return pts[np.asarray(index, dtype=np.int64)]
+    tree = cKDTree(pts.astype(np.float64))
+    count = tree.query_ball_point(tree.data, float(radius), return_length=True)
+    return pts[np.asarray(count) > int(nb_points)]
 
 
 def clean_cloud(points: np.ndarray, cfg: CloudFilterConfig) -> Tuple[np.ndarray, Dict[str, int]]:
     """Voxel downsampling, then statistical, then radius outlier removal (thesis 4.1.3, 4.2).
 
-    The same as :func:`voxel_downsample`, :func:`statistical_outlier_removal` and
-    :func:`radius_outlier_removal` in turn, with one Open3D cloud passed between the stages.
+    The same result as :func:`voxel_downsample`, :func:`statistical_outlier_removal` and
+    :func:`radius_outlier_removal` in turn (Open3D's definitions), with one k-nearest-neighbour
+    query (scipy cKDTree) of the voxelized cloud serving both outlier filters (the radius counts of the SOR inliers are
+    taken from the same neighbour lists; only a point whose whole list lies inside the radius
+    and that would be dropped gets an exact ball query).
     Stages stop early once fewer than ``cfg.min_points`` points are left; the caller drops
     such an object (``points.shape[0] < cfg.min_points``).
 
@@ -183,24 +230,32 @@ def clean_cloud(points: np.ndarray, cfg: CloudFilterConfig) -> Tuple[np.ndarray,
     pts = as_points(raw)
     n = int(pts.shape[0])
     counts['finite'] = n
-    pcd: Optional[o3d.geometry.PointCloud] = None
+    p64: Optional[np.ndarray] = None  # float64 points after voxelization
     if n >= cfg.min_points and cfg.voxel_size > 0.0 and n > 1:
-        pcd = _to_o3d(pts).voxel_down_sample(float(cfg.voxel_size))
-        n = len(pcd.points)
+        p64 = np.asarray(_to_o3d(pts).voxel_down_sample(float(cfg.voxel_size)).points)
+        n = int(p64.shape[0])
     counts['voxel'] = n
+    do_ror = cfg.ror_nb_points > 0 and cfg.ror_radius > 0.0
+    keep: Optional[np.ndarray] = None
     if n >= cfg.min_points and cfg.sor_nb_neighbors > 0 and n >= 3:
-        pcd = pcd if pcd is not None else _to_o3d(pts)
-        k = int(min(cfg.sor_nb_neighbors, n - 1))
-        pcd, _ = pcd.remove_statistical_outlier(nb_neighbors=k, std_ratio=float(cfg.sor_std_ratio))
-        n = len(pcd.points)
+        p64 = p64 if p64 is not None else pts.astype(np.float64)
+        k_sor = int(min(cfg.sor_nb_neighbors, n - 1))
+        k = int(min(n, max(k_sor, cfg.ror_nb_points + 1))) if do_ror else k_sor
+        tree, d, i = _knn(p64, k)
+        keep = _sor_mask(d[:, :k_sor].mean(axis=1), cfg.sor_std_ratio)
+        n = int(np.count_nonzero(keep))
     counts['sor'] = n
-    if n >= cfg.min_points and cfg.ror_nb_points > 0 and cfg.ror_radius > 0.0 and n > 0:
-        pcd = pcd if pcd is not None else _to_o3d(pts)
-        pcd, _ = pcd.remove_radius_outlier(nb_points=int(cfg.ror_nb_points),
-                                           radius=float(cfg.ror_radius))
-        n = len(pcd.points)
+    if n >= cfg.min_points and do_ror and n > 0:
+        if keep is None:
+            p64 = p64 if p64 is not None else pts.astype(np.float64)
+            tree, d, i = _knn(p64, int(min(n, cfg.ror_nb_points + 1)))
+            keep = np.ones(n, dtype=bool)
+        keep = _ror_mask(tree, d, i, keep, int(cfg.ror_nb_points), float(cfg.ror_radius))
+        n = int(np.count_nonzero(keep))
     counts['ror'] = n
-    return (_from_o3d(pcd) if pcd is not None else pts), counts
+    if p64 is None:
+        return pts, counts
+    return (p64[keep] if keep is not None else p64).astype(np.float32), counts
 
 
 def _right_handed(R: np.ndarray) -> np.ndarray:
@@ -240,12 +295,14 @@ def pca_box(points: np.ndarray, min_extent: float = 0.005) -> OrientedBox:
 
 
 def _is_degenerate(pts: np.ndarray, rel_tol: float = 1e-6) -> bool:
-    """True when the points do not span 3D (fewer than 4, collinear or coplanar)."""
+    """True when the points do not span 3D (fewer than 4, collinear or coplanar): the smallest
+    singular value of the centred cloud at most ``rel_tol`` times the largest (from the 3x3
+    scatter matrix, whose eigenvalues are the squared singular values)."""
     if pts.shape[0] < 4:
         return True
-    centered = pts.astype(np.float64) - pts.mean(axis=0)
-    s = np.linalg.svd(centered, compute_uv=False)
-    return not s[0] > 0.0 or s[2] <= rel_tol * s[0]
+    centered = pts.astype(np.float64) - pts.mean(axis=0, dtype=np.float64)
+    ev = np.linalg.eigvalsh(centered.T @ centered)
+    return not ev[2] > 0.0 or ev[0] <= (rel_tol ** 2) * ev[2]
 
 
 def oriented_box(points: np.ndarray, min_extent: float = 0.005) -> OrientedBox:

@@ -211,3 +211,71 @@ def test_pca_box_axes_follow_the_spread():
     assert box.extent[0] > box.extent[1] > box.extent[2]
     assert inside(box, pts).all()
     assert len(corners(box)) == 8
+
+
+# ------------------------------------------------------------------ equivalence with Open3D
+
+def _o3d(pts):
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(pts, np.float64)))
+
+
+def _noisy_object(seed, n=6000):
+    rng = np.random.default_rng(seed)
+    obj = box_surface(rng, size=(0.5, 0.4, 0.3), n=n)
+    halo = (obj[:60] + rng.normal(0, 0.15, (60, 3))).astype(np.float32)
+    far = rng.uniform(-3, 3, (15, 3)).astype(np.float32)
+    return np.vstack([obj, halo, far])
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_outlier_filters_match_open3d(seed):
+    # SOR and ROR run on one scipy cKDTree query; they must keep exactly Open3D's points
+    pts = voxel_downsample(_noisy_object(seed), 0.03)
+    for k, ratio in ((20, 2.0), (8, 1.0), (50, 0.5)):
+        _, idx = _o3d(pts).remove_statistical_outlier(nb_neighbors=min(k, len(pts) - 1),
+                                                      std_ratio=ratio)
+        np.testing.assert_array_equal(statistical_outlier_removal(pts, k, ratio),
+                                      pts[np.asarray(idx)])
+    for nb, r in ((4, 0.08), (1, 0.03), (12, 0.06)):
+        _, idx = _o3d(pts).remove_radius_outlier(nb_points=nb, radius=r)
+        np.testing.assert_array_equal(radius_outlier_removal(pts, nb, r), pts[np.asarray(idx)])
+
+
+@pytest.mark.parametrize('cfg', [CloudFilterConfig(),
+                                 CloudFilterConfig(sor_nb_neighbors=6, ror_nb_points=10,
+                                                   ror_radius=0.1),
+                                 CloudFilterConfig(sor_nb_neighbors=0),
+                                 CloudFilterConfig(ror_nb_points=0),
+                                 CloudFilterConfig(voxel_size=0.0, sor_nb_neighbors=10)])
+def test_clean_cloud_matches_the_open3d_chain(cfg):
+    raw = _noisy_object(3, n=3000)
+    out, counts = clean_cloud(raw, cfg)
+    pcd = _o3d(raw)
+    if cfg.voxel_size > 0:
+        pcd = pcd.voxel_down_sample(cfg.voxel_size)
+    assert counts['voxel'] == len(pcd.points)
+    if cfg.sor_nb_neighbors > 0:
+        pcd, _ = pcd.remove_statistical_outlier(
+            nb_neighbors=min(cfg.sor_nb_neighbors, len(pcd.points) - 1),
+            std_ratio=cfg.sor_std_ratio)
+    assert counts['sor'] == len(pcd.points)
+    if cfg.ror_nb_points > 0:
+        pcd, _ = pcd.remove_radius_outlier(nb_points=cfg.ror_nb_points, radius=cfg.ror_radius)
+    ref = np.asarray(pcd.points, np.float32)
+    assert counts['ror'] == out.shape[0] == ref.shape[0]
+    np.testing.assert_array_equal(out, ref)  # same points, same order
+
+
+def test_radius_counts_beyond_the_neighbour_lists():
+    # dense patch: every point has far more than ror_nb_points + 1 neighbours within the
+    # radius, so the k-nearest lists cannot hold them all; where SOR removed some of a kept
+    # point's nearest, the exact ball query must decide, as Open3D counts
+    rng = np.random.default_rng(11)
+    patch = np.c_[rng.uniform(0, 0.2, (2000, 2)), rng.normal(0, 0.002, 2000)].astype(np.float32)
+    cfg = CloudFilterConfig(voxel_size=0.0, sor_nb_neighbors=3, sor_std_ratio=0.3,
+                            ror_nb_points=30, ror_radius=0.02)
+    out, counts = clean_cloud(patch, cfg)
+    pcd, _ = _o3d(patch).remove_statistical_outlier(nb_neighbors=3, std_ratio=0.3)
+    pcd, _ = pcd.remove_radius_outlier(nb_points=30, radius=0.02)
+    np.testing.assert_array_equal(out, np.asarray(pcd.points, np.float32))
+    assert 0 < counts['ror'] < counts['sor'] < counts['voxel']

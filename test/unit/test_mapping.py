@@ -11,7 +11,7 @@ from semantic_mapping.cloud import CloudFilterConfig
 from semantic_mapping.config import ConfigError, config_from_dict, load_yaml
 from semantic_mapping.geometry import CameraIntrinsics, make_transform
 from semantic_mapping.mapping import (FrameError, MappingConfig, backproject, decode_depth,
-                                      erode_mask, map_frame, map_instance)
+                                      erode_mask, map_frame, map_instance, project_masked)
 from semantic_mapping.types import DetectionFrame, Instance
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -141,6 +141,33 @@ def test_projection_follows_the_mask_and_stride():
     full = backproject(decode_depth(depth[30:50, 200:220]), None, INTR, (200, 30), stride=2)
     assert full.shape[0] == 100  # every other row and column
     np.testing.assert_allclose(full[1], [(202 - INTR.cx) / INTR.fx, (30 - INTR.cy) / INTR.fy, 1])
+
+
+@pytest.mark.parametrize('dtype', [np.uint16, np.float32, np.float64])
+@pytest.mark.parametrize('stride', [1, 2, 3])
+def test_project_masked_equals_decode_then_backproject(dtype, stride):
+    # decoding only the sampled mask pixels gives the very same points, in the same order
+    rng = np.random.default_rng(stride)
+    h, w = 61, 47
+    if dtype == np.uint16:
+        depth = rng.integers(0, 7000, (h, w)).astype(np.uint16)
+        depth[rng.random((h, w)) < 0.1] = 0
+    else:
+        depth = rng.uniform(-1.0, 7.0, (h, w)).astype(dtype)
+        bad = rng.random((h, w))
+        depth[bad < 0.05] = np.nan
+        depth[(bad >= 0.05) & (bad < 0.08)] = np.inf
+        depth[(bad >= 0.08) & (bad < 0.1)] = 0.0
+    mask = rng.random((h, w)) < 0.7
+    T = make_transform(np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]), [0.5, -1.0, 1.2])
+    for T_wc in (None, T):
+        ref = backproject(decode_depth(depth, 0.001, 0.3, 5.5), mask, INTR, (13, 200), stride,
+                          T_wc)
+        got = project_masked(depth, mask, INTR, (13, 200), stride, 0.001, 0.3, 5.5, T_wc)
+        assert got.dtype == np.float32 and ref.shape[0] > 0
+        np.testing.assert_array_equal(got, ref)
+    with pytest.raises(ValueError):
+        project_masked(np.zeros((h, w), np.int32), mask, INTR)
 
 
 def test_world_transform_applied():

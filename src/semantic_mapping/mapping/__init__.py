@@ -14,7 +14,9 @@ from semantic_mapping.mapping.depth import decode_depth
 from semantic_mapping.mapping.masks import erode_mask
 from semantic_mapping.mapping.pipeline import (FrameError, FrameResult, InstanceResult, map_frame,
                                                map_instance)
-from semantic_mapping.mapping.projection import backproject, backproject_pixels
+from semantic_mapping.mapping.projection import (backproject, backproject_pixels,
+                                                 project_masked)
 
 __all__ = ['MappingConfig', 'decode_depth', 'erode_mask', 'backproject', 'backproject_pixels',
-           'map_instance', 'map_frame', 'FrameError', 'FrameResult', 'InstanceResult']
+           'map_instance', 'map_frame', 'FrameError', 'FrameResult', 'InstanceResult',
+           'project_masked']

@@ -10,9 +10,8 @@ import numpy as np
 from semantic_mapping.cloud import STAGES, clean_cloud, oriented_box, pca_box
 from semantic_mapping.geometry import CameraIntrinsics
 from semantic_mapping.mapping.config import MappingConfig
-from semantic_mapping.mapping.depth import decode_depth
 from semantic_mapping.mapping.masks import erode_mask
-from semantic_mapping.mapping.projection import backproject
+from semantic_mapping.mapping.projection import project_masked
 from semantic_mapping.timing import StageStats
 from semantic_mapping.types import DetectionFrame, Instance, ObjectRecord, OrientedBox
 
@@ -126,8 +125,8 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
         x, y, w, h = (int(v) for v in inst.box)
         mask = erode_mask(mask, cfg.erosion_kernel, cfg.erosion_iterations)
         counts['eroded'] = int(np.count_nonzero(mask))
-        z = decode_depth(depth[y:y + h, x:x + w], cfg.depth_scale, cfg.min_depth, cfg.max_depth)
-        pts = backproject(z, mask, intr, (x, y), cfg.pixel_stride, T_world_camera)
+        pts = project_masked(depth[y:y + h, x:x + w], mask, intr, (x, y), cfg.pixel_stride,
+                             cfg.depth_scale, cfg.min_depth, cfg.max_depth, T_world_camera)
         counts['projected'] = int(pts.shape[0])
     with stats.time('filter'):
         pts, stage_counts = clean_cloud(pts, cfg.cloud)

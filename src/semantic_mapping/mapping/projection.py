@@ -63,3 +63,60 @@ def backproject(depth_m: np.ndarray, mask: Optional[np.ndarray], intr: CameraInt
         pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
             np.float32, copy=False)
     return pts
+
+
+def project_masked(depth: np.ndarray, mask: np.ndarray, intr: CameraIntrinsics,
+                   offset: Tuple[int, int] = (0, 0), stride: int = 1, depth_scale: float = 0.001,
+                   min_depth: float = 0.0, max_depth: float = float('inf'),
+                   T_world_camera: Optional[np.ndarray] = None) -> np.ndarray:
+    """Points of the masked pixels with a valid depth, decoding only those pixels.
+
+    The same points, in the same order, as
+    ``backproject(decode_depth(depth, depth_scale, min_depth, max_depth), mask, intr, offset,
+    stride, T_world_camera)`` (see :func:`~semantic_mapping.mapping.depth.decode_depth` for
+    what is invalid), without decoding the whole crop: the mask is sampled first, so the
+    work grows with the number of (strided) mask pixels, not with the box.
+
+    Args:
+        depth: (h, w) uint16 raw units (times ``depth_scale``) or float metres; a crop of the
+            image whose top-left pixel is ``offset``.
+        mask: (h, w) bool.
+        intr: intrinsics of the full image.
+        offset: (x, y) image coordinates of ``depth[0, 0]``, pixels.
+        stride: use every ``stride``-th row and column of the crop (1 = all).
+        depth_scale, min_depth, max_depth: as for ``decode_depth`` (metres per unit, metres).
+        T_world_camera: optional 4x4 transform applied to the camera-frame points.
+
+    Returns:
+        (N, 3) float32 metres, camera frame (or world frame when ``T_world_camera`` is given),
+        in row-major pixel order.
+
+    Raises:
+        ValueError: a depth dtype that is neither uint16 nor floating point.
+    """
+    d = np.asarray(depth)
+    m = np.asarray(mask, dtype=bool)
+    if stride > 1:
+        d, m = d[::stride, ::stride], m[::stride, ::stride]
+    rows, cols = np.nonzero(m)
+    raw = d[rows, cols]
+    if raw.dtype == np.uint16:
+        z = (raw * float(depth_scale)).astype(np.float32)
+        valid = raw != 0
+    elif np.issubdtype(raw.dtype, np.floating):
+        z = raw.astype(np.float32)
+        with np.errstate(invalid='ignore'):
+            valid = np.isfinite(z) & (z > 0.0)
+    else:
+        raise ValueError('depth must be uint16 (16UC1, raw units) or float32 (32FC1, metres), '
+                         'got %s' % raw.dtype)
+    with np.errstate(invalid='ignore'):
+        valid &= (z >= np.float32(min_depth)) & (z <= np.float32(max_depth))
+    if not valid.all():
+        rows, cols, z = rows[valid], cols[valid], z[valid]
+    pts = backproject_pixels(cols * stride + offset[0], rows * stride + offset[1], z, intr)
+    if T_world_camera is not None and pts.shape[0]:
+        T = np.asarray(T_world_camera, dtype=np.float64)
+        pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
+            np.float32, copy=False)
+    return pts
