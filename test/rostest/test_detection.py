@@ -4,12 +4,17 @@
 The test node publishes colour (rgb8), depth (16UC1) and camera_info for each frame with the
 same stamp, waits for that frame's DetectionArray, then publishes the next. It checks the
 labels ('dining table' and 'chair' among them), that track IDs are stable over consecutive
-frames, the header/depth/camera_info pass-through, the masks' shapes, the debug image and that
-a frame with an unsupported encoding is skipped without stopping the node.
+frames, the header/depth/camera_info pass-through, the masks' shapes, the debug image, that
+broken frames (unsupported encoding, truncated data, wrong step, zero camera_info) are skipped
+without stopping the node, that the image size may change mid-stream, and that a second
+detection node refuses to start (exit code 2, the reason in its log) with a missing or corrupt
+model.
 """
 
 import collections
 import os
+import subprocess
+import tempfile
 import threading
 import time
 import unittest
@@ -53,12 +58,22 @@ class ClipPublisher:
             raise IOError('cannot read %s.{color.jpg,depth.png}' % base)
         return np.ascontiguousarray(bgr[:, :, ::-1]), depth.astype(np.uint16)
 
-    def publish(self, rgb, depth, stamp, encoding='rgb8'):
+    def messages(self, rgb, depth, stamp, encoding='rgb8'):
+        """(colour, depth, camera_info) of one frame; intrinsics scaled to the image size."""
         header = rospy.Header(stamp=stamp, frame_id=FRAME_ID)
-        info = camera_info_from_intrinsics(self.intr, header)
+        s = rgb.shape[1] / float(self.intr.width)
+        intr = CameraIntrinsics(fx=self.intr.fx * s, fy=self.intr.fy * s, cx=self.intr.cx * s,
+                                cy=self.intr.cy * s, width=rgb.shape[1], height=rgb.shape[0])
+        info = camera_info_from_intrinsics(intr, header)
         color = numpy_to_image(rgb, encoding, header) if encoding == 'rgb8' else \
             numpy_to_image(rgb[:, :, 0].astype(np.uint16) * 256, encoding, header)
-        self.depth.publish(numpy_to_image(depth, '16UC1', header))
+        return color, numpy_to_image(depth, '16UC1', header), info
+
+    def publish(self, rgb, depth, stamp, encoding='rgb8'):
+        self.publish_messages(*self.messages(rgb, depth, stamp, encoding))
+
+    def publish_messages(self, color, depth, info):
+        self.depth.publish(depth)
         self.info.publish(info)
         self.color.publish(color)
 
@@ -124,6 +139,15 @@ class DetectionNodeTest(unittest.TestCase):
             if encoding != 'rgb8':
                 return None
         return None
+
+    @classmethod
+    def _send_messages(cls, color, depth, info, timeout=3.0):
+        """Publish one prepared frame and wait for its DetectionArray (None if none came)."""
+        key = color.header.stamp.to_nsec()
+        cls.clip.publish_messages(color, depth, info)
+        with cls.arrived:
+            cls.arrived.wait_for(lambda: key in cls.by_stamp, timeout=timeout)
+            return cls.by_stamp.get(key)
 
     @classmethod
     def _run_clip(cls):
@@ -193,6 +217,55 @@ class DetectionNodeTest(unittest.TestCase):
         self.assertIsNone(self._send(rgb, depth, bad, encoding='16UC1', timeout=3.0))
         good = self._send(rgb, depth, rospy.Time(2001, 0))
         self.assertIsNotNone(good, 'the node stopped answering after a bad frame')
+
+    def test_broken_messages_are_skipped_and_node_goes_on(self):
+        rgb, depth = self.clip.frame(rospy.get_param('~first_frame'))
+        for k, what in enumerate(('truncated', 'step', 'yuv', 'camera_info')):
+            color, d, info = self.clip.messages(rgb, depth, rospy.Time(3000 + k, 0))
+            if what == 'truncated':
+                color.data = color.data[:len(color.data) // 2]
+            elif what == 'step':
+                color.step = 100
+            elif what == 'yuv':
+                color.encoding = 'yuv422'
+            else:
+                info.K = [0.0] * 9
+            self.assertIsNone(self._send_messages(color, d, info), what)
+        good = self._send(rgb, depth, rospy.Time(3010, 0))
+        self.assertIsNotNone(good, 'the node stopped answering after broken messages')
+        self.assertIn('dining table', {det.label for det in good.detections})
+
+    def test_image_size_change_mid_stream(self):
+        rgb, depth = self.clip.frame(rospy.get_param('~first_frame'))
+        small_rgb = cv2.resize(rgb, (320, 240), interpolation=cv2.INTER_AREA)
+        small_depth = cv2.resize(depth, (320, 240), interpolation=cv2.INTER_NEAREST)
+        small = [self._send(small_rgb, small_depth, rospy.Time(4000, k * 33000000))
+                 for k in range(3)]
+        self.assertTrue(all(m is not None for m in small), 'no answer to 320x240 frames')
+        self.assertEqual((small[-1].depth.width, small[-1].depth.height), (320, 240))
+        self.assertTrue(small[-1].detections, 'no detections at 320x240')
+        for det in small[-1].detections:
+            self.assertLessEqual(det.box.x_offset + det.box.width, 320)
+            self.assertLessEqual(det.box.y_offset + det.box.height, 240)
+        back = [self._send(rgb, depth, rospy.Time(4001, k * 33000000)) for k in range(2)]
+        self.assertTrue(back[-1] is not None and back[-1].detections, 'nothing after 640x480 again')
+
+    def test_node_refuses_to_start_with_a_bad_model(self):
+        bad = tempfile.NamedTemporaryFile(suffix='.onnx', delete=False)
+        bad.write(b'not an onnx model' * 64)
+        bad.close()
+        try:
+            for path, expect in (('/nonexistent/model.onnx', 'model file not found'),
+                                 (bad.name, 'cannot load')):
+                proc = subprocess.run(['rosrun', 'semantic_mapping', 'detection_node',
+                                       '__name:=detection_bad_model', '_model_path:=' + path],
+                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                      timeout=90, universal_newlines=True)
+                self.assertEqual(proc.returncode, 2, proc.stdout[-2000:])
+                self.assertIn(expect, proc.stdout)
+                self.assertIn('tools/export_model', proc.stdout)
+        finally:
+            os.unlink(bad.name)
 
     def test_stage_timing_on_diagnostics(self):
         deadline = time.monotonic() + 10.0

@@ -317,10 +317,10 @@ def broken(what):
         match = r'~color: image has zero size'
     elif what == 'camera_info_zeros':
         info.K = [0.0] * 9
-        match = r"~camera_info: .*publish the colour camera's calibrated camera_info"
+        match = r'~camera_info: camera_info has zero or negative focal length.*calibrated'
     elif what == 'camera_info_missing_K':
         info.K = []
-        match = r'~camera_info: camera_info K has 0 values'
+        match = r"~camera_info: camera_info K has 0 values.*publish the colour camera's calibrated"
     elif what == 'depth_size':
         depth = numpy_to_image(np.zeros((240, 320), np.uint16), '16UC1', color.header)
         match = r'depth image is 320x240 but the colour image is 640x480; publish depth registered'

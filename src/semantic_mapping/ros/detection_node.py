@@ -15,12 +15,18 @@ Frames are processed on a worker thread; a frame arriving while another waits re
 (newest wins, counted as ``dropped_frames``), so the node never falls behind the camera. Stage
 timings (``convert``, ``preprocess``, ``inference``, ``postprocess``, ``tracking``, ``message``,
 ``callback``) and counters are published on ``/diagnostics`` and logged every ``~log_every``
-frames. Bad input (unsupported encoding, depth not the colour image's size, bad camera_info) is
-reported with a throttled error and the frame is skipped.
+frames. Bad input (unsupported encoding, wrong ``step``, truncated data, depth not the colour
+image's size, bad camera_info) is reported with a throttled error naming the topic, and the frame
+is skipped (``bad_frames``); the next good frame is processed as usual. Frames that go through
+but with a problem are warned about, throttled: an image size change (tracks restart), NaN or
+infinite network outputs (dropped, ``nonfinite_outputs``), more instances than
+``~max_detections`` (``capped_frames``). Throttling is per kind of message, so one recurring
+problem does not hide another.
 """
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from typing import Callable, Dict, List, Optional, Tuple
@@ -94,8 +100,11 @@ class FrameProcessor:
         try:
             intr = intrinsics_from_camera_info(info)
         except ConversionError as exc:
-            raise ConversionError('%s: %s; publish the colour camera\'s calibrated camera_info'
-                                  % (self.topics['camera_info'], exc))
+            text = str(exc)
+            raise ConversionError('%s: %s%s' % (self.topics['camera_info'], text,
+                                                '' if text.endswith('?') else
+                                                '; publish the colour camera\'s calibrated '
+                                                'camera_info'))
         if (intr.width, intr.height) != (w, h):
             raise ConversionError('camera_info is for %dx%d but the colour image is %dx%d; remap '
                                   '~camera_info to the colour camera\'s info'
@@ -197,7 +206,7 @@ class DetectionNode:
                 self._handle(*frame)
             except ConversionError as exc:
                 self.stats.count('bad_frames')
-                rospy.logerr_throttle(5.0, '%s: frame skipped: %s' % (self.name, exc))
+                self._log_throttled(rospy.logerr, 'frame skipped: %s' % exc)
             except Exception as exc:  # noqa: BLE001 - keep the worker alive, say why
                 self.stats.count('failed_frames')
                 rospy.logerr_throttle(5.0, '%s: frame failed (%s: %s); the node goes on'
@@ -209,7 +218,7 @@ class DetectionNode:
             msg, rgb, tracked = self.processor.process(color, depth, info, mask)
             self.pub.publish(msg)
         for warning in self.processor.warnings:
-            self._warn_throttled(warning)
+            self._log_throttled(rospy.logwarn, warning)
         self._frames += 1
         if self.debug_pub.get_num_connections() > 0:
             with self.stats.time('debug_image'):
@@ -218,18 +227,19 @@ class DetectionNode:
         if self.cfg.log_every > 0 and self._frames % self.cfg.log_every == 0:
             rospy.loginfo('%s: %d frames; %s', self.name, self._frames, self.stats.format())
 
-    def _warn_throttled(self, text: str, period: float = 10.0) -> None:
-        """logwarn at most once per ``period`` per kind of warning (its text up to the first
-        digit), so that one recurring problem does not hide another."""
-        key = text[:next((i for i, ch in enumerate(text) if ch.isdigit()), len(text))]
+    def _log_throttled(self, log: Callable[[str], None], text: str, period: float = 5.0) -> None:
+        """``log`` (rospy.logerr / logwarn) at most once per ``period`` seconds per kind of
+        message (its text with the numbers left out), like ``rospy.logerr_throttle`` but so that one
+        recurring problem does not hide another; the next line says how many were held back."""
+        key = re.sub(r'[0-9.]+', '#', text)
         now = time.monotonic()
         last, hidden = self._warned.get(key, (float('-inf'), 0))
         if now - last < period:
             self._warned[key] = (last, hidden + 1)
             return
         self._warned[key] = (now, 0)
-        rospy.logwarn('%s: %s%s' % (self.name, text, ' (%d more like this in the last %.0f s)'
-                                    % (hidden, period) if hidden else ''))
+        log('%s: %s%s' % (self.name, text, ' (%d more like this in the last %.0f s)'
+                          % (hidden, period) if hidden else ''))
 
     def _shutdown(self) -> None:
         with self._cond:
