@@ -3,8 +3,11 @@ lookup included, for a 640x480 frame with 5 detections of realistic size; points
 after each stage.
 
 The frame is the real redkitchen frame 0 (Kinect depth, 16UC1 mm) from the shared data, with
-five hand-drawn instance masks: the dining table, the mug on it, a magazine, the chair behind
-and the chair in front (from ~2 k to ~38 k mask pixels each). Without the shared data a
+ten hand-drawn instance masks: the dining table, the mug on it, a magazine, the chair behind
+and the chair in front (from ~2 k to ~38 k mask pixels each; the five the configuration
+variants use), then a third chair, three books and a keyboard. The objects-per-frame series
+(issue 9: 1, 2, 5, 10) maps the first n of them, the variants run interleaved round by round
+so that other load on the machine hits them alike. Without the shared data a
 synthetic frame with the same masks on planes at 1.5-2.5 m is used. ``T_world_camera`` comes
 from a real tf2 buffer holding the frame's pose as a dynamic transform at 30 Hz around the
 image stamp (so the lookup interpolates). Timed: ``MappingProcessor.process`` (decode the
@@ -35,7 +38,7 @@ from geometry_msgs.msg import TransformStamped  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-from bench.common import measure, record, write_results  # noqa: E402
+from bench.common import record, write_results  # noqa: E402
 from semantic_mapping.geometry import CameraIntrinsics  # noqa: E402
 from semantic_mapping.mapping import MappingConfig  # noqa: E402
 from semantic_mapping.ros.conversions import frame_to_msg, matrix_to_transform  # noqa: E402
@@ -53,7 +56,17 @@ OBJECTS = [
     ('book', 73, [(497, 255), (565, 268), (600, 340), (520, 338)]),
     ('chair', 56, [(178, 130), (298, 128), (296, 300), (182, 330)]),
     ('chair', 56, [(330, 378), (545, 400), (540, 479), (350, 479)]),
+    # five more for the objects-per-frame series: the chair behind the table, the two books
+    # and the keyboard on the counter, the papers on the table
+    ('chair', 56, [(425, 148), (545, 160), (548, 215), (425, 200)]),
+    ('book', 73, [(432, 28), (478, 30), (478, 85), (432, 82)]),
+    ('book', 73, [(490, 25), (580, 35), (575, 85), (488, 75)]),
+    ('keyboard', 66, [(485, 82), (585, 92), (583, 108), (485, 98)]),
+    ('book', 73, [(375, 205), (405, 193), (492, 222), (455, 260), (380, 250)]),
 ]
+#: objects per frame for the scaling series (issue 9): the first n of OBJECTS
+SERIES = (1, 2, 5, 10)
+BASE_OBJECTS = 5  # the variants compare configurations on the first five
 STAGES = ('mask', 'eroded', 'projected', 'voxel', 'sor', 'ror')
 
 
@@ -96,55 +109,86 @@ def tf_buffer(T):
     return buf
 
 
-def main() -> None:
+class Case:
+    """One timed configuration: a message, a MappingProcessor, wall and CPU samples."""
+
+    def __init__(self, name, cfg, msg, buf, n_objects):
+        self.name, self.cfg, self.msg, self.n_objects = name, cfg, msg, n_objects
+        self.proc = MappingProcessor(cfg, buf)
+        self.wall, self.cpu = [], []
+        self.out = self.result = None
+
+    def run(self, keep: bool) -> None:
+        """process + serialize, as the node's worker thread does (publish serializes)."""
+        c0, t0 = time.process_time(), time.perf_counter()
+        out, result = self.proc.process(self.msg)
+        out.serialize(io.BytesIO())
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if keep:
+            self.wall.append(wall)
+            self.cpu.append(cpu)
+        self.out, self.result = out, result
+
+    def params(self, source):
+        wall = np.asarray(self.wall)
+        return {'config': self.name, 'source': source, 'detections': self.n_objects,
+                'objects_out': len(self.out.objects),
+                'omp_threads': os.environ.get('OMP_NUM_THREADS'),
+                'pixel_stride': self.cfg.pixel_stride, 'box': self.cfg.box,
+                'voxel_size': self.cfg.cloud.voxel_size,
+                'mask_pixels': int(sum(r.counts.get('mask', 0) for r in self.result.instances)),
+                'min_ms': float(wall.min() * 1e3), 'p10_ms': float(np.percentile(wall, 10) * 1e3)}
+
+
+def main(repeat: int = 60, warmup: int = 5) -> None:
     depth, T, instances, source = scene()
-    msg = frame_to_msg(DetectionFrame(STAMP, CAMERA, instances, depth, INTR))
     buf = tf_buffer(T)
     base = MappingConfig(tf_timeout=0.0)
-    variants = [  # config/mapping.yaml: pixel_stride 2, box minimal
-        ('default', base),
-        ('box_pca', dataclasses.replace(base, box='pca')),
-        ('pixel_stride_1', dataclasses.replace(base, pixel_stride=1)),
-        ('pixel_stride_1_box_pca', dataclasses.replace(base, pixel_stride=1, box='pca')),
+
+    def message(n):
+        return frame_to_msg(DetectionFrame(STAMP, CAMERA, instances[:n], depth, INTR))
+
+    five = message(BASE_OBJECTS)
+    cases = [  # config/mapping.yaml: pixel_stride 2, box minimal
+        Case('default', base, five, buf, BASE_OBJECTS),
+        Case('box_pca', dataclasses.replace(base, box='pca'), five, buf, BASE_OBJECTS),
+        Case('pixel_stride_1', dataclasses.replace(base, pixel_stride=1), five, buf,
+             BASE_OBJECTS),
+        Case('pixel_stride_1_box_pca', dataclasses.replace(base, pixel_stride=1, box='pca'),
+             five, buf, BASE_OBJECTS),
     ]
+    series = {n: (cases[0] if n == BASE_OBJECTS else Case('default', base, message(n), buf, n))
+              for n in SERIES}
+    timed = cases + [c for n, c in series.items() if n != BASE_OBJECTS]
+    for i in range(warmup + repeat):  # round robin: load changes hit every case alike
+        for case in timed:
+            case.run(keep=i >= warmup)
     records = []
-    for name, cfg in variants:
-        proc = MappingProcessor(cfg, buf)
-        last = {}
-
-        def run():
-            out, result = proc.process(msg)
-            out.serialize(io.BytesIO())
-            last['out'], last['result'] = out, result
-
-        cpu = []
-
-        def timed_run():
-            c0 = time.process_time()
-            run()
-            cpu.append(time.process_time() - c0)
-
-        samples = measure(timed_run, repeat=60, warmup=5)
-        cpu = cpu[5:]
-        n_obj = len(last['out'].objects)
-        params = {'config': name, 'source': source, 'detections': len(instances),
-                  'objects_out': n_obj, 'omp_threads': os.environ.get('OMP_NUM_THREADS'),
-                  'pixel_stride': cfg.pixel_stride, 'box': cfg.box,
-                  'voxel_size': cfg.cloud.voxel_size}
-        params['min_ms'] = float(samples.min() * 1e3)
-        params['p10_ms'] = float(np.percentile(samples, 10) * 1e3)
-        records.append(record('frame_callback_%s' % name, 'ms', samples * 1e3, **params))
-        records.append(record('frame_callback_cpu_%s' % name, 'ms', np.asarray(cpu) * 1e3,
+    for case in cases:
+        name, params = case.name, case.params(source)
+        records.append(record('frame_callback_%s' % name, 'ms', np.asarray(case.wall) * 1e3,
+                              **params))
+        records.append(record('frame_callback_cpu_%s' % name, 'ms', np.asarray(case.cpu) * 1e3,
                               note='process CPU time: less sensitive to other load', **params))
-        for stage, s in proc.stats.summary().items():
-            records.append(record('stage_%s_%s' % (stage, name), 'ms', [s['median_ms']],
-                                  note='median of the stage over the run', config=name))
+        for stage, st in case.proc.stats.summary().items():
+            records.append(record('stage_%s_%s' % (stage, name), 'ms', [st['median_ms']],
+                                  note='median of the stage over the run (per object for '
+                                  'project, filter and box)', config=name))
         if name in ('default', 'pixel_stride_1'):
-            for i, r in enumerate(last['result'].instances):
+            for i, r in enumerate(case.result.instances):
                 label = '%d_%s' % (i, instances[i].label.replace(' ', '_'))
                 for stage in STAGES:
                     records.append(record('points_%s_%s_%s' % (name, label, stage), 'points',
                                           [r.counts.get(stage, 0)], config=name))
+    for n, case in series.items():  # issue 9: callback time vs objects per frame
+        params = case.params(source)
+        params['objects_per_frame'] = n
+        records.append(record('mapping_frame_objects_%d' % n, 'ms', np.asarray(case.wall) * 1e3,
+                              **params))
+        records.append(record('mapping_frame_objects_%d_cpu' % n, 'ms',
+                              np.asarray(case.cpu) * 1e3, note='process CPU time', **params))
+        records.append(record('mapping_per_object_objects_%d' % n, 'ms',
+                              np.asarray(case.wall) * 1e3 / n, **params))
     records.append(record('load_average_1min', 'load', [os.getloadavg()[0]],
                           note='other processes on the machine while measuring'))
     write_results('bench_mapping', records)
