@@ -183,11 +183,12 @@ def main(repeat: int = 60, warmup: int = 5) -> None:
     for n, case in series.items():  # issue 9: callback time vs objects per frame
         params = case.params(source)
         params['objects_per_frame'] = n
-        records.append(record('mapping_frame_objects_%d' % n, 'ms', np.asarray(case.wall) * 1e3,
-                              **params))
-        records.append(record('mapping_frame_objects_%d_cpu' % n, 'ms',
+        # names as bench/report.py's "mapping vs objects per frame" plot reads them
+        records.append(record('frame_callback_default, %d detections' % n, 'ms',
+                              np.asarray(case.wall) * 1e3, **params))
+        records.append(record('frame_callback_cpu_default, %d detections' % n, 'ms',
                               np.asarray(case.cpu) * 1e3, note='process CPU time', **params))
-        records.append(record('mapping_per_object_objects_%d' % n, 'ms',
+        records.append(record('per object, %d detections' % n, 'ms',
                               np.asarray(case.wall) * 1e3 / n, **params))
     records.append(record('load_average_1min', 'load', [os.getloadavg()[0]],
                           note='other processes on the machine while measuring'))
