@@ -19,6 +19,7 @@ cleaning:
   ror_nb_points: 4            # radius outlier removal: min points within ror_radius, 0 = off
   ror_radius: 0.08            # m
   min_points: 20              # observations with fewer points are refused (slivers at the image edge)
+max_observation_points: 200000  # observations with more points are refused (wrong input)
 merge_mode: incremental       # clean only what a view adds (with its surroundings); full = re-clean all
 # Confirmation and clean-up
 confirm_detections: 3         # confirmed once seen in this many frames ...
@@ -31,5 +32,6 @@ publish_rate: 1.0             # Hz, ~objects (and ~markers, ~map_cloud while sub
 marker_text_size: 0.1         # m, RViz text height
 # Persistence (objects.json + object_<id>.ply)
 map_dir: ''                   # ~save_map/~load_map paths must lie here; loaded at start-up; '' = off
+allow_paths_outside_map_dir: false  # true: ~save_map/~load_map accept paths outside map_dir
 autosave_period: 0.0          # s, save to map_dir periodically, 0 = off
 save_on_shutdown: true        # save to map_dir when the node stops

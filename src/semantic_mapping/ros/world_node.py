@@ -39,8 +39,8 @@ from semantic_mapping.srv import (CleanUp, CleanUpResponse, GetAllObjects, GetAl
                                   LoadMap, LoadMapResponse, QueryObjects, QueryObjectsResponse,
                                   RemoveObjects, RemoveObjectsResponse, SaveMap, SaveMapResponse)
 from semantic_mapping.timing import StageStats
-from semantic_mapping.world import (MapFormatError, UpdateResult, WorldConfig, WorldModel, read_map,
-                                    save_map)
+from semantic_mapping.world import (MapFormatError, MapPathError, UpdateResult, WorldConfig,
+                                    WorldModel, read_map, resolve_map_path, save_map)
 
 
 class _Periodic(threading.Thread):
@@ -194,7 +194,8 @@ class WorldNode:
     def _srv_remove(self, req) -> RemoveObjectsResponse:
         removed, not_found = self.model.remove(req.ids)
         if removed:
-            rospy.loginfo('%s: removed objects %s on request', self.name, removed)
+            rospy.loginfo('%s: removed %d object(s) on request: %s%s', self.name, len(removed),
+                          removed[:20], ' ...' if len(removed) > 20 else '')
         return RemoveObjectsResponse(removed=removed, not_found=not_found)
 
     def _srv_query(self, req) -> QueryObjectsResponse:
@@ -227,20 +228,13 @@ class WorldNode:
         return CleanUpResponse(removed=self._clean_up())
 
     def resolve_map_path(self, path: str) -> Tuple[Optional[str], str]:
-        """(absolute path inside ``~map_dir``, '') or (None, why not)."""
-        if not self.map_dir:
-            return None, ('no ~map_dir is configured; set the world node\'s map_dir parameter '
-                          '(launch arg map_dir) to the directory maps are kept in')
+        """(absolute path inside ``~map_dir``, '') or (None, why not); see
+        :func:`semantic_mapping.world.resolve_map_path` (``~allow_paths_outside_map_dir``)."""
         try:
-            full = os.path.realpath(os.path.join(self.map_dir, path)) if path else self.map_dir
-            inside = os.path.commonpath([full, self.map_dir]) == self.map_dir
-        except ValueError as exc:
-            return None, 'bad path %r: %s' % (path, exc)
-        if not inside:
-            return None, ('path %r is outside ~map_dir (%s); give a directory inside it '
-                          '(relative paths are relative to it, empty = ~map_dir itself)'
-                          % (path, self.map_dir))
-        return full, ''
+            return resolve_map_path(self.cfg.map_dir, path,
+                                    self.cfg.allow_paths_outside_map_dir), ''
+        except MapPathError as exc:
+            return None, str(exc)
 
     def save(self, path: str = '') -> Tuple[bool, str]:
         full, why = self.resolve_map_path(path)
@@ -272,10 +266,17 @@ class WorldNode:
             saved = read_map(full)
         except MapFormatError as exc:
             return False, '%s; the current map is unchanged' % exc
+        except OSError as exc:
+            return False, ('cannot read the map at %s: %s; the current map is unchanged'
+                           % (full, exc))
         if saved.frame_id != self.cfg.frame_id:
             return False, ('the map at %s is in frame %r, this node maps in %r; the current map '
                            'is unchanged' % (full, saved.frame_id, self.cfg.frame_id))
-        ids = self.model.load(saved.objects, replace=replace, next_id=saved.next_id)
+        try:
+            ids = self.model.load(saved.objects, replace=replace, next_id=saved.next_id)
+        except (TypeError, ValueError) as exc:   # load() checks everything before changing
+            return False, ('the map at %s has an object the map cannot take (%s); the current '
+                           'map is unchanged' % (full, exc))
         return True, '%s %d objects from %s' % ('loaded' if replace else 'added', len(ids), full)
 
     def _srv_load(self, req) -> LoadMapResponse:

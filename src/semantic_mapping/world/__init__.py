@@ -9,7 +9,9 @@
 from semantic_mapping.world.config import WorldConfig
 from semantic_mapping.world.model import (LabelVote, MappedObject, UpdateResult, WorldModel,
                                           majority_label)
-from semantic_mapping.world.persistence import MapFormatError, load_map, read_map, save_map
+from semantic_mapping.world.persistence import (MapFormatError, MapPathError, load_map, read_map,
+                                                resolve_map_path, save_map)
 
 __all__ = ['WorldConfig', 'LabelVote', 'MappedObject', 'UpdateResult', 'WorldModel',
-           'majority_label', 'MapFormatError', 'load_map', 'read_map', 'save_map']
+           'majority_label', 'MapFormatError', 'MapPathError', 'load_map', 'read_map',
+           'resolve_map_path', 'save_map']

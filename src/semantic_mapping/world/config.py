@@ -39,6 +39,9 @@ class WorldConfig:
             ``dice_cell`` cells seen in fewer frames than this fraction of the most-seen
             neighbouring cell (depth noise beside the surface); 0 = every stored point.
         cleaning: how a merged cloud is voxelized and cleaned (as the mapping node does).
+        max_observation_points: an observation with more points is refused (the mapping node
+            sends voxelized objects of a few thousand points; a far larger cloud is a wrong
+            input that would stall the map).
         merge_mode: ``incremental``: only the part of a new observation farther than one voxel
             from the object's cloud is voxelized and cleaned (with the stored points around it)
             and added; ``full``: the whole concatenated cloud is voxelized and cleaned again at every
@@ -55,6 +58,9 @@ class WorldConfig:
         cleanup_period: period of the clean-up thread, seconds; 0 = only on request.
         map_dir: directory that ``~save_map`` / ``~load_map`` paths must lie in; the map in it
             is loaded at start-up when it has an ``objects.json``. Empty = no persistence.
+        allow_paths_outside_map_dir: False: ``~save_map`` / ``~load_map`` paths must resolve
+            (after ``..``, absolute paths and symlinks) to ``map_dir`` or inside it; True: any
+            path the node's user may write (relative ones still resolve against ``map_dir``).
         autosave_period: save the map to ``map_dir`` every this many seconds; 0 = off.
         save_on_shutdown: save the map to ``map_dir`` when the node shuts down.
         marker_text_size: height of the text labels in RViz, metres.
@@ -72,6 +78,7 @@ class WorldConfig:
     support_ratio: float = 0.1
     cleaning: CloudFilterConfig = dataclasses.field(
         default_factory=lambda: CloudFilterConfig(min_points=20))
+    max_observation_points: int = 200000
     merge_mode: str = 'incremental'
     confirm_detections: int = 3
     confirm_window: float = 10.0
@@ -80,6 +87,7 @@ class WorldConfig:
     publish_rate: float = 1.0
     cleanup_period: float = 1.0
     map_dir: str = ''
+    allow_paths_outside_map_dir: bool = False
     autosave_period: float = 0.0
     save_on_shutdown: bool = True
     marker_text_size: float = 0.1
@@ -115,5 +123,8 @@ class WorldConfig:
             raise ValueError('support_ratio must lie in [0, 1], got %r' % self.support_ratio)
         if self.merge_mode not in ('incremental', 'full'):
             raise ValueError("merge_mode must be 'incremental' or 'full', got %r" % self.merge_mode)
+        if self.max_observation_points < 1:
+            raise ValueError('max_observation_points must be >= 1, got %r'
+                             % self.max_observation_points)
         if self.confirm_detections < 1:
             raise ValueError('confirm_detections must be >= 1, got %r' % self.confirm_detections)

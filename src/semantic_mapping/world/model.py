@@ -366,9 +366,26 @@ class WorldModel:
         out: List[Optional[_Obs]] = []
         for rec in observations:
             t = float(stamp) if stamp is not None else float(rec.stamp)
+            raw = np.asarray(rec.points)
+            if raw.ndim == 2 and raw.shape[0] > cfg.max_observation_points:
+                result.rejected.append(
+                    '%r: %d points, more than max_observation_points=%d (the mapping node sends '
+                    'voxelized objects; check its cleaning.voxel_size)'
+                    % (rec.label, raw.shape[0], cfg.max_observation_points))
+                out.append(None)
+                continue
             try:
-                pts = as_points(rec.points)
-            except ValueError as exc:
+                score = float(rec.score)
+            except (TypeError, ValueError):
+                score = math.nan
+            if not math.isfinite(score):
+                result.rejected.append('%r: score %r is not a finite number (0..1)'
+                                       % (rec.label, rec.score))
+                out.append(None)
+                continue
+            try:
+                pts = as_points(raw)
+            except (TypeError, ValueError) as exc:
                 result.rejected.append('%r: %s' % (rec.label, exc))
                 out.append(None)
                 continue
@@ -584,7 +601,9 @@ class WorldModel:
 
         Returns:
             :class:`UpdateResult`. Observations with fewer than ``cleaning.min_points`` finite
-            points, no label or a non-finite stamp are rejected (listed with the reason).
+            points (NaN/inf rows are dropped first) or more than ``max_observation_points``,
+            no label, a non-finite score or stamp are rejected (listed with the reason); the
+            map is not touched by them.
         """
         result = UpdateResult()
         prepared = self._prepare(observations, stamp, result)

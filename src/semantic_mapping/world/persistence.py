@@ -20,10 +20,14 @@ part of a map (e.g. other maps saved in sub-directories) are kept.
 API (stable; the evaluation reads maps through it)::
 
     save_map(path, objects, frame_id='map', next_id=0)   # objects: List[MappedObject]
+    resolve_map_path(map_dir, path, allow_outside=False) -> str  # confinement to map_dir
     load_map(path) -> List[MappedObject]                 # .id .label .score .points .box ...
     read_map(path) -> SavedMap(objects, frame_id, next_id)
 
 Errors raise :class:`MapFormatError` (a ValueError) naming the file and what is wrong.
+Loading parses JSON and PLY only: nothing in a map file is imported, unpickled or evaluated
+(labels and other strings stay data), and cloud file names must be ``object_<id>.ply`` inside
+the map directory.
 """
 
 from __future__ import annotations
@@ -49,6 +53,49 @@ _PLY_RE = re.compile(r'^object_\d+\.ply$')
 
 class MapFormatError(ValueError):
     """A saved map is missing, unreadable or malformed; the text says which file and why."""
+
+
+class MapPathError(ValueError):
+    """A save/load path is not allowed (outside the map directory) or not a valid path."""
+
+
+def resolve_map_path(map_dir: str, path: str, allow_outside: bool = False) -> str:
+    """The absolute, symlink-free location of the map ``path`` names.
+
+    Args:
+        map_dir: the directory maps are kept in (resolved here too); '' = none configured.
+        path: relative to ``map_dir`` ('' = ``map_dir`` itself) or absolute.
+        allow_outside: False: the resolved path must be ``map_dir`` or lie inside it, so
+            ``..``, absolute paths elsewhere and symlinks that lead out are refused;
+            True: any path (relative ones still resolve against ``map_dir``).
+
+    Raises:
+        MapPathError: no ``map_dir`` (and not ``allow_outside`` with an absolute path), a path
+            with a NUL byte, or one that resolves outside ``map_dir``; the text says what to do.
+    """
+    if not isinstance(path, str):
+        raise MapPathError('the map path must be a string, got %s' % type(path).__name__)
+    if '\0' in path or '\0' in (map_dir or ''):
+        raise MapPathError('the map path %r contains a NUL byte' % path)
+    root = os.path.realpath(os.path.expanduser(map_dir)) if map_dir else ''
+    if not root:
+        if allow_outside and os.path.isabs(path):
+            return os.path.realpath(path)
+        raise MapPathError("no map_dir is configured; set the world node's map_dir parameter "
+                           '(launch arg map_dir) to the directory maps are kept in')
+    full = os.path.realpath(os.path.join(root, path)) if path else root
+    if allow_outside:
+        return full
+    try:
+        inside = os.path.commonpath([full, root]) == root
+    except ValueError:
+        inside = False
+    if not inside:
+        raise MapPathError('path %r is outside ~map_dir (%s, after resolving "..", absolute '
+                           'paths and symlinks); give a directory inside it (relative paths '
+                           'are relative to it, empty = ~map_dir itself), or set '
+                           'allow_paths_outside_map_dir: true' % (path, root))
+    return full
 
 
 @dataclasses.dataclass
@@ -186,6 +233,18 @@ def _array(v: Any, shape: tuple, where: str) -> np.ndarray:
     return a
 
 
+def _numbers(v: List[Any], kind: Any, where: str) -> List[Any]:
+    """Every element of the list ``v`` as ``kind`` (int or finite float), else MapFormatError."""
+    out = []
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, (int, float)) \
+                or (kind is int and not isinstance(x, int)) or not math.isfinite(x):
+            raise MapFormatError('%s must hold only %s, got %r' % (
+                where, 'integers' if kind is int else 'finite numbers', x))
+        out.append(kind(x))
+    return out
+
+
 def _object(d: Any, root: str, index: str) -> MappedObject:
     if not isinstance(d, dict):
         raise MapFormatError('%s: every object must be a mapping' % index)
@@ -208,6 +267,9 @@ def _object(d: Any, root: str, index: str) -> MappedObject:
         raise MapFormatError('%s: cloud must be a file name object_<id>.ply in the map '
                              'directory, got %r' % (where, cloud))
     points = read_ply(os.path.join(root, cloud))
+    if not np.isfinite(points).all():
+        raise MapFormatError('%s: %s has non-finite (NaN or infinite) coordinates'
+                             % (where, cloud))
     n_points = _get(d, 'n_points', int, where)
     if points.shape[0] != n_points:
         raise MapFormatError('%s: %s has %d points, objects.json says %d (the map is '
@@ -221,11 +283,11 @@ def _object(d: Any, root: str, index: str) -> MappedObject:
                         extent=_array(box.get('extent'), (3,), where + ' box.extent')),
         votes=votes, label=_get(d, 'label', str, where), class_id=_get(d, 'class_id', int, where),
         score=_get(d, 'score', float, where),
-        track_ids=[int(t) for t in _get(d, 'track_ids', list, where)],
+        track_ids=_numbers(_get(d, 'track_ids', list, where), int, where + ' track_ids'),
         track_id=_get(d, 'track_id', int, where), first_seen=_get(d, 'first_seen', float, where),
         last_seen=_get(d, 'last_seen', float, where),
         n_detections=_get(d, 'n_detections', int, where),
-        stamps=[float(s) for s in _get(d, 'stamps', list, where)],
+        stamps=_numbers(_get(d, 'stamps', list, where), float, where + ' stamps'),
         confirmed=_get(d, 'confirmed', bool, where), dynamic=_get(d, 'dynamic', bool, where))
 
 
@@ -343,6 +405,8 @@ def read_map(path: str) -> SavedMap:
         raise MapFormatError('cannot read %s: %s' % (index, exc))
     except ValueError as exc:
         raise MapFormatError('%s is not valid JSON (%s); the file is corrupted' % (index, exc))
+    except RecursionError:
+        raise MapFormatError('%s nests too deeply to be a map; the file is corrupted' % index)
     if not isinstance(doc, dict) or doc.get('format') != FORMAT:
         raise MapFormatError('%s is not a semantic_mapping map (format %r expected)'
                              % (index, FORMAT))
@@ -350,7 +414,13 @@ def read_map(path: str) -> SavedMap:
         raise MapFormatError('%s has version %r; this code reads version %d'
                              % (index, doc.get('version'), VERSION))
     items = _get(doc, 'objects', list, index)
-    objects = [_object(d, path, index) for d in items]
+    try:
+        objects = [_object(d, path, index) for d in items]
+    except MapFormatError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError, OverflowError) as exc:
+        raise MapFormatError('%s has a malformed object entry (%s: %s); the file is corrupted'
+                             % (index, type(exc).__name__, exc))
     ids = [o.id for o in objects]
     if len(set(ids)) != len(ids):
         raise MapFormatError('%s: object IDs are not unique' % index)
