@@ -17,7 +17,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from fuzz_common import clouds, fuzz, rotations
+from fuzz_common import fuzz, rotations
 from semantic_mapping import cloud
 from semantic_mapping.cloud import CloudFilterConfig
 
