@@ -131,11 +131,13 @@ def bench_model(label: str, path: str, source: str, rgb: np.ndarray, msgs) -> Li
         whole_ms.append(time.perf_counter() - t0)
         whole_cpu.append(time.process_time() - c0)
     seg.run = real_run
+    n_raw = len(backend.infer(rgb))
     run_ms, whole_ms = np.asarray(run_ms) * 1e3, np.asarray(whole_ms) * 1e3
     outside = whole_ms - np.asarray(inner[-REPEAT:]) * 1e3
     params = {'model': os.path.basename(path), 'precision': label.split()[0], 'source': source,
               'input size': '%dx%d' % (seg.input_size[1], seg.input_size[0]),
-              'image': '640x480 tum_frame', 'detections': n_det, 'providers': seg.providers,
+              'image': '640x480 tum_frame', 'detections': n_raw, 'tracked': n_det,
+              'max_detections': cfg.max_detections, 'providers': seg.providers,
               'threads': cfg.intra_op_threads or 'default (%d cores)' % (os.cpu_count() or 0)}
     records = [record('%s session.run' % label, 'ms', run_ms, **params),
                record('%s whole callback' % label, 'ms', whole_ms, **params),
@@ -148,8 +150,8 @@ def bench_model(label: str, path: str, source: str, rgb: np.ndarray, msgs) -> Li
         records.append({'name': '%s stage %s' % (label, stage), 'unit': 'ms',
                         'median': s['median_ms'], 'p90': s['p90_ms'], 'n': s['n'],
                         'params': params})
-    print('%s: %s (%s), input %s, %d detections per frame'
-          % (label, path, source, params['input size'], n_det))
+    print('%s: %s (%s), input %s, %d detections per frame (%d tracked)'
+          % (label, path, source, params['input size'], n_raw, n_det))
     return records
 
 

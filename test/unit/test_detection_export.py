@@ -71,3 +71,19 @@ def test_refuses_what_it_cannot_convert(tmp_path, int8):
     dequantize_model(int8, f32)
     with pytest.raises(ExportError, match='no ConvInteger'):
         dequantize_model(f32, str(tmp_path / 'y.onnx'))
+
+
+def test_lower_opset_gives_the_same_outputs(tmp_path, int8):
+    import onnxruntime as ort
+    a, b = str(tmp_path / 'a.onnx'), str(tmp_path / 'b.onnx')
+    dequantize_model(int8, a)
+    dequantize_model(int8, b, opset=17)
+    m = onnx.load(b)
+    assert [o.version for o in m.opset_import if o.domain in ('', 'ai.onnx')] == [17]
+    x = np.random.default_rng(0).random((1, 3, 320, 320), dtype=np.float32)
+    ra, rb = (ort.InferenceSession(p, providers=['CPUExecutionProvider']).run(None, {'images': x})
+              for p in (a, b))
+    for p, q in zip(ra, rb):
+        np.testing.assert_array_equal(p, q)
+    with pytest.raises(ExportError, match='too old'):
+        dequantize_model(int8, str(tmp_path / 'c.onnx'), opset=11)

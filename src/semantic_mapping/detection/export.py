@@ -38,8 +38,14 @@ def _anchors(imgsz: int, strides: Sequence[int]) -> Tuple[np.ndarray, np.ndarray
     return np.concatenate(pts, axis=1)[None], np.concatenate(st)[None]
 
 
-def dequantize_model(src: str, dst: str, imgsz: int = 0, strides: Sequence[int] = (8, 16, 32)
-                     ) -> Dict[str, int]:
+#: operators of a YOLOv8-seg graph whose meaning is the same from opset 13 on (as they are used:
+#: Split with a split input, Resize with scales); a lower opset is only written for these
+_OPSET_SAFE = {'Conv', 'ConvTranspose', 'Mul', 'Add', 'Sub', 'Div', 'Sigmoid', 'Concat', 'Split',
+               'MaxPool', 'Resize', 'Slice', 'Reshape', 'Transpose', 'Softmax', 'Constant'}
+
+
+def dequantize_model(src: str, dst: str, imgsz: int = 0, strides: Sequence[int] = (8, 16, 32),
+                     opset: int = 0) -> Dict[str, int]:
     """Write a float32 copy of the dynamically quantized YOLOv8-seg ONNX ``src`` to ``dst``.
 
     Args:
@@ -47,6 +53,8 @@ def dequantize_model(src: str, dst: str, imgsz: int = 0, strides: Sequence[int] 
         dst: output path.
         imgsz: square input size of the result, pixels (multiple of 32); 0 keeps the source's.
         strides: the head's strides, pixels.
+        opset: write this (lower) ONNX opset, e.g. 17 for onnxruntime 1.16 (Python 3.8);
+            0 keeps the source's. Only for graphs of operators whose meaning did not change.
 
     Returns:
         Counts: ``convs`` (ConvInteger nodes replaced), ``removed`` (other nodes removed),
@@ -185,6 +193,17 @@ def dequantize_model(src: str, dst: str, imgsz: int = 0, strides: Sequence[int] 
         meta['onnx.infer'].value = 'dequantized (semantic_mapping.detection.export)'
     note = model.metadata_props.add()
     note.key, note.value = 'dequantized_from', 'int8 dynamic quantization, input %d' % old
+    if opset:
+        ops = {n.op_type for n in g.node}
+        if not ops <= _OPSET_SAFE:
+            raise ExportError('cannot lower the opset to %d: the graph has %s'
+                              % (opset, ', '.join(sorted(ops - _OPSET_SAFE))))
+        if opset < 13:
+            raise ExportError('opset %d is too old (13 or newer)' % opset)
+        for o in model.opset_import:
+            if o.domain in ('', 'ai.onnx'):
+                o.version = int(opset)
+        model.ir_version = min(model.ir_version, 8)
     onnx.checker.check_model(model)
     onnx.save(model, dst)
     return {'convs': replaced, 'removed': removed, 'imgsz': imgsz, 'anchors': n_new}

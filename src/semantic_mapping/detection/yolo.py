@@ -163,10 +163,15 @@ class YoloSegmenter:
         except Exception as exc:  # onnxruntime raises its own exception types
             text = str(exc)
             hint = ''
+            fp32 = ('tools/export_model --dequantize %s --opset 17 --out MODEL-fp32.onnx makes '
+                    'a float32 model that older onnxruntime runs' % model_path)
             if 'ConvInteger' in text:
                 hint = (' (this onnxruntime %s has no kernel for the int8 ConvInteger of a '
-                        'dynamically quantized model: install onnxruntime 1.30 or use an fp32 '
-                        'export)' % ort.__version__)
+                        'dynamically quantized model: install onnxruntime 1.30, or %s)'
+                        % (ort.__version__, fp32))
+            elif 'opset' in text.lower():
+                hint = (' (the model\'s ONNX opset is newer than this onnxruntime %s supports: '
+                        'install onnxruntime 1.30, or %s)' % (ort.__version__, fp32))
             raise ModelError('cannot load %s with onnxruntime: %s%s; expected %s'
                              % (model_path, text.strip().splitlines()[0] if text.strip() else
                                 type(exc).__name__, hint, EXPECTED))
