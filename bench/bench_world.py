@@ -147,15 +147,15 @@ def bench_updates(records, rng):
         for kind, sides in (('same side', FRONT), ('new side', BACK)):
             f = Frames(world, merge_frames(n, FRAME, rng, sides, FRAMES), 'merged', 1e4)
             wall, cpu = measure2(f.run, repeat=FRAMES)
-            add(records, 'world update per frame, merge %s, %d stored' % (kind, n), wall, cpu,
-                stored=n, objects_per_frame=FRAME, path='merge ' + kind)
-            add(records, 'world update per object, merge %s, %d stored' % (kind, n), wall, cpu,
-                scale=FRAME, stored=n, objects_per_frame=FRAME, path='merge ' + kind)
+            add(records, 'update per frame, merge %s, %d stored' % (kind, n), wall, cpu,
+                stored=n, frame_objects=FRAME, path='merge ' + kind)
+            add(records, 'update per object, merge %s, %d stored' % (kind, n), wall, cpu,
+                scale=FRAME, stored=n, frame_objects=FRAME, path='merge ' + kind)
         f = Frames(world, insert_frames(n, FRAME, rng, FRAMES), 'inserted', 2e4)
         wall, cpu = measure2(f.run, repeat=FRAMES, warmup=2, setup=f.undo)
         f.undo()
-        add(records, 'world update per object, insert, %d stored' % n, wall, cpu, scale=FRAME,
-            stored=n, objects_per_frame=FRAME, path='insert')
+        add(records, 'update per object, insert, %d stored' % n, wall, cpu, scale=FRAME,
+            stored=n, frame_objects=FRAME, path='insert')
         records.append(record('world arrays per object, %d stored' % n, 'kB',
                               [world.memory_bytes() / max(len(world), 1) / 1024], stored=n))
         worlds[n] = world
@@ -164,7 +164,8 @@ def bench_updates(records, rng):
 
 def bench_per_frame(records, world, rng):
     """Frame cost vs objects per frame at 1000 stored (steady state and inserts), and the
-    ratio frame(k) / (k x frame(1)): below 1 = sub-linear."""
+    ratio frame(k) / (k x frame(1)): below 1 = sub-linear. (Parameter ``stored_objects``, not
+    ``stored``, so bench/report.py's plot vs stored takes only :func:`bench_updates`.)"""
     n = len(world)
     for kind, path in (('merge same side', 'merged'), ('insert', 'inserted')):
         base = None
@@ -176,14 +177,14 @@ def bench_per_frame(records, world, rng):
                 f = Frames(world, insert_frames(n, k, rng, FRAMES), path, 4e4)
                 wall, cpu = measure2(f.run, repeat=FRAMES, warmup=2, setup=f.undo)
                 f.undo()
-            add(records, 'world update per frame, %s, %d objects per frame, %d stored'
-                % (kind, k, n), wall, cpu, stored=n, objects_per_frame=k, path=kind)
+            add(records, 'update per frame, %s, %d objects per frame, %d stored'
+                % (kind, k, n), wall, cpu, stored_objects=n, objects_per_frame=k, path=kind)
             if base is None:
                 base = (np.median(wall), np.median(cpu))
             else:
                 records.append(record(
                     'world frame cost ratio, %s, %d vs 1 objects per frame (< 1 = sub-linear)'
-                    % (kind, k), 'ratio', [np.median(cpu) / (k * base[1])], stored=n,
+                    % (kind, k), 'ratio', [np.median(cpu) / (k * base[1])], stored_objects=n,
                     objects_per_frame=k, path=kind, clock='cpu',
                     wall_ratio=float(np.median(wall) / (k * base[0]))))
 
@@ -194,8 +195,8 @@ def bench_full_merge(records, rng):
     for kind, sides in (('same side', FRONT), ('new side', BACK)):
         f = Frames(world, merge_frames(1000, FRAME, rng, sides, 10), 'merged', 3e4)
         wall, cpu = measure2(f.run, repeat=10)
-        add(records, 'world update per object, merge %s, 1000 stored, merge_mode full' % kind,
-            wall, cpu, scale=FRAME, stored=1000, objects_per_frame=FRAME,
+        add(records, 'update per object, merge %s, 1000 stored, merge_mode full' % kind,
+            wall, cpu, scale=FRAME, stored_objects=1000, frame_objects=FRAME,
             path='merge ' + kind, merge_mode='full')
 
 

@@ -17,6 +17,7 @@ from semantic_mapping.types import OrientedBox
 from semantic_mapping.world import (MapFormatError, MapPathError, WorldConfig, WorldModel,
                                     load_map, read_map, resolve_map_path, save_map)
 from semantic_mapping.world.model import MappedObject
+from semantic_mapping.world.persistence import _siblings, map_exists
 from test_world import box_surface, obs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -337,3 +338,18 @@ def test_sigkill_during_save_leaves_the_old_or_the_new_map_complete(world, tmp_p
         outcomes.append(got == new)
         previous = got
     assert not all(outcomes)              # some kills did interrupt a save
+
+
+def test_a_map_killed_between_the_renames_is_found_at_start_up(world, tmp_path):
+    # the world node's start-up asks map_exists (F's finding: it used to look for objects.json
+    # first, found none, started empty and its next autosave replaced the recovered map)
+    path = str(tmp_path / 'map')
+    save_map(path, world.objects(), next_id=world.next_id)
+    tmp, old = _siblings(path)
+    os.rename(path, old)                   # killed after the first rename, new map unfinished
+    os.makedirs(tmp)
+    assert not os.path.exists(path)
+    assert map_exists(path)
+    assert [o.id for o in load_map(path)] == [1, 2]
+    assert not os.path.exists(old) and not os.path.exists(tmp)
+    assert not map_exists(str(tmp_path / 'nothing'))

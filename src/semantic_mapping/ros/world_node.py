@@ -41,6 +41,7 @@ from semantic_mapping.srv import (CleanUp, CleanUpResponse, GetAllObjects, GetAl
 from semantic_mapping.timing import StageStats
 from semantic_mapping.world import (MapFormatError, MapPathError, UpdateResult, WorldConfig,
                                     WorldModel, read_map, resolve_map_path, save_map)
+from semantic_mapping.world.persistence import map_exists
 
 
 class _Periodic(threading.Thread):
@@ -150,8 +151,9 @@ class WorldNode:
             self._threads.append(_Periodic(cfg.autosave_period, self._autosave, 'autosave'))
         for t in self._threads:
             t.start()
-        self._pub_timer = rospy.Timer(rospy.Duration(1.0 / cfg.publish_rate), self._publish) \
-            if cfg.publish_rate > 0 else None
+        # reset=True: a bag that loops moves sim time backwards; the timer must survive it
+        self._pub_timer = rospy.Timer(rospy.Duration(1.0 / cfg.publish_rate), self._publish,
+                                      reset=True) if cfg.publish_rate > 0 else None
         self.diagnostics = StatsPublisher(self.stats, extra=self._extra_stats)
         rospy.on_shutdown(self.shutdown)
         rospy.loginfo('%s: %d objects in the map, listening on %s', self.name, len(self.model),
@@ -287,7 +289,8 @@ class WorldNode:
     def _load_at_start(self) -> None:
         if not self.map_dir:
             return
-        if not os.path.exists(os.path.join(self.map_dir, 'objects.json')):
+        # map_exists first finishes a save killed between its two renames (no map_dir then)
+        if not map_exists(self.map_dir):
             rospy.loginfo('%s: no map in %s yet; starting empty', self.name, self.map_dir)
             return
         ok, message = self.load('', replace=True)

@@ -325,6 +325,18 @@ def recover(path: str) -> None:
         shutil.rmtree(tmp, ignore_errors=True)  # an unfinished save: discard it
 
 
+def map_exists(path: str) -> bool:
+    """True when ``path`` holds a map (an ``objects.json``), after finishing a swap that a
+    crash interrupted (a save killed between its two renames leaves no ``path`` at all, only
+    its siblings, until :func:`recover` puts the old or the new map back)."""
+    path = os.path.abspath(path).rstrip(os.sep)
+    try:
+        recover(path)
+    except OSError:
+        pass  # read-only location: look at what is there
+    return os.path.isfile(os.path.join(path, INDEX))
+
+
 def save_map(path: str, objects: Sequence[MappedObject], frame_id: str = 'map',
              next_id: int = 0) -> str:
     """Write ``objects`` as a map directory at ``path`` (created or atomically replaced).
