@@ -453,7 +453,7 @@ def removed_ids(results: Sequence[dict]) -> List[int]:
 
 class RssSampler(threading.Thread):
     """Samples a process's resident set size (psutil) every ``period`` seconds:
-    ``samples`` is a list of (seconds since start, RSS MiB)."""
+    ``samples`` is a list of (seconds since ``t0`` (``time.monotonic``), RSS MiB)."""
 
     def __init__(self, pid: int, period: float = 1.0):
         super().__init__(name='rss_sampler', daemon=True)
@@ -462,7 +462,7 @@ class RssSampler(threading.Thread):
         self.period = period
         self.samples: List[Tuple[float, float]] = []
         self._stop_event = threading.Event()
-        self._t0 = time.monotonic()
+        self.t0 = time.monotonic()
 
     def run(self) -> None:
         while not self._stop_event.is_set():
@@ -470,7 +470,7 @@ class RssSampler(threading.Thread):
                 rss = self.proc.memory_info().rss / 2.0 ** 20
             except Exception:  # noqa: BLE001 - the process ended
                 break
-            self.samples.append((time.monotonic() - self._t0, rss))
+            self.samples.append((time.monotonic() - self.t0, rss))
             self._stop_event.wait(self.period)
 
     def stop(self) -> None:
@@ -487,13 +487,14 @@ _BAD_LOG = re.compile(r'Traceback \(most recent call last\)|\bException\b|\bErro
 def log_problems(log_dir: str, ignore: Sequence[str] = ()) -> List[str]:
     """Lines that show an exception (a traceback, 'Exception', a failed service handler, a
     crash) in the node logs under ``log_dir`` (the nodes' rospy logs and roslaunch output; not
-    the load clients' own); ``ignore``: regular expressions of lines that are expected."""
+    the load clients' own nor the master's: rosmaster logs a traceback when it notifies a
+    client that has exited); ``ignore``: regular expressions of lines that are expected."""
     found = []
     skip = [re.compile(p) for p in ignore]
     for base, _, files in os.walk(log_dir):
         for name in sorted(files):
             if not (name.endswith('.log') or name.endswith('.out')) \
-                    or name.startswith('load_client'):
+                    or name.startswith(('load_client', 'master', 'rosmaster')):
                 continue
             path = os.path.join(base, name)
             try:
