@@ -9,7 +9,8 @@ max_depth: 6.0
 erosion_kernel: 5         # square kernel side (pixels) eroding each mask against depth bleeding; 0/1 = off
 erosion_iterations: 1     # 0 = off
 pixel_stride: 2           # back-project every n-th pixel per direction (1 = all; 2 quarters the work)
-min_score: 0.0            # skip detections scored below this
+min_score: 0.0            # skip detections scored below this (NaN/inf scores always)
+max_detections: 100       # map at most this many detections per frame, highest score first; 0 = no limit
 box: minimal              # minimal (Open3D minimal oriented box) | pca | none
 cloud:                    # per-object cleaning (semantic_mapping.cloud.CloudFilterConfig)
   voxel_size: 0.03        # voxel downsampling edge (thesis 0.03); 0 = off

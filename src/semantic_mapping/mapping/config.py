@@ -30,7 +30,9 @@ class MappingConfig:
             projection and voxelization work and loses only voxels that few pixels reached
             (boundaries, thin parts): 6-18 % fewer per object in bench/bench_mapping.py, which
             later frames fill in the world model; frames ~1.6x faster there.
-        min_score: detections with a lower score are skipped (counted).
+        min_score: detections with a lower score are skipped (counted); NaN/inf scores always.
+        max_detections: at most this many detections of one frame are mapped, the
+            highest-scored (a runaway detector must not stall the node); 0 = no limit.
         box: oriented box of each object: ``minimal`` (Open3D's minimal oriented box, thesis
             4.4), ``pca`` (principal axes, cheaper) or ``none`` (empty box; the world node
             computes boxes when it merges).
@@ -52,6 +54,7 @@ class MappingConfig:
     erosion_iterations: int = 1
     pixel_stride: int = 2
     min_score: float = 0.0
+    max_detections: int = 100
     box: str = 'minimal'
     cloud: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
     stamp_jump_reset: float = 1.0
@@ -75,6 +78,9 @@ class MappingConfig:
                              '%r and %r' % (self.erosion_kernel, self.erosion_iterations))
         if self.pixel_stride < 1:
             raise ValueError('pixel_stride must be >= 1, got %r' % self.pixel_stride)
+        if self.max_detections < 0:
+            raise ValueError('max_detections must be >= 0 (0 = no limit), got %r'
+                             % self.max_detections)
         if self.box not in BOX_MODES:
             raise ValueError('box must be one of %s, got %r' % (', '.join(BOX_MODES), self.box))
         if isinstance(self.cloud, dict):

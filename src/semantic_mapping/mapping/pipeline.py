@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Dict, List, Optional
+import math
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
 from semantic_mapping.cloud import STAGES, clean_cloud, oriented_box, pca_box
 from semantic_mapping.geometry import CameraIntrinsics
 from semantic_mapping.mapping.config import MappingConfig
+from semantic_mapping.mapping.depth import decode_depth
 from semantic_mapping.mapping.masks import erode_mask
 from semantic_mapping.mapping.projection import project_masked
 from semantic_mapping.timing import StageStats
@@ -30,7 +32,9 @@ class InstanceResult:
         counts: points after each stage: ``mask`` (mask pixels), ``eroded`` (after erosion),
             ``projected`` (with valid depth), then :data:`semantic_mapping.cloud.STAGES`
             after ``input`` (``finite``, ``voxel``, ``sor``, ``ror``).
-        reason: why it was dropped (``low_score``, ``too_few_points``), '' if kept.
+        reason: why it was dropped, '' if kept: ``low_score`` (below ``min_score``),
+            ``bad_score`` (NaN or infinite score), ``too_many`` (beyond ``max_detections``
+            in the frame), ``too_few_points`` (fewer than ``cloud.min_points`` left).
     """
 
     obj: Optional[ObjectRecord]
@@ -40,11 +44,16 @@ class InstanceResult:
 
 @dataclasses.dataclass
 class FrameResult:
-    """All detections of one frame: ``objects`` (kept, in detection order) and ``instances``
-    (one :class:`InstanceResult` per detection, same order as the frame's instances)."""
+    """All detections of one frame: ``objects`` (kept, in detection order), ``instances``
+    (one :class:`InstanceResult` per detection, same order as the frame's instances) and
+    ``warnings`` (``(kind, text)``: what was wrong with the frame's input although it was
+    mapped, and what to do; kinds ``too_many`` (more detections than ``max_detections``),
+    ``no_depth`` (no valid depth under any detection), ``bad_detection`` (added by the node:
+    detections it could not decode))."""
 
     objects: List[ObjectRecord]
     instances: List[InstanceResult]
+    warnings: List[Tuple[str, str]] = dataclasses.field(default_factory=list)
 
     def dropped(self) -> Dict[str, int]:
         """Number of dropped detections per reason."""
@@ -119,6 +128,8 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
     counts: Dict[str, int] = {}
     mask = np.asarray(inst.mask, dtype=bool)
     counts['mask'] = int(np.count_nonzero(mask))
+    if not math.isfinite(inst.score):
+        return InstanceResult(None, counts, 'bad_score')
     if inst.score < cfg.min_score:
         return InstanceResult(None, counts, 'low_score')
     with stats.time('project'):
@@ -142,9 +153,19 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
     return InstanceResult(obj, counts)
 
 
+def _valid_depth_fraction(depth: np.ndarray, cfg: MappingConfig) -> float:
+    z = decode_depth(depth, cfg.depth_scale, cfg.min_depth, cfg.max_depth)
+    return float(np.count_nonzero(np.isfinite(z))) / max(z.size, 1)
+
+
 def map_frame(frame: DetectionFrame, T_world_camera: np.ndarray, cfg: MappingConfig,
               stats: Optional[StageStats] = None) -> FrameResult:
     """Every detection of a frame -> world-frame objects (thesis 5.3: one result per frame).
+
+    With more than ``cfg.max_detections`` detections only the highest-scored ones are mapped
+    (the others get reason ``too_many``). The result's ``warnings`` say when the frame was
+    mapped but its input looks wrong: too many detections, or no valid depth under any
+    detection (all 0/NaN/inf or outside [min_depth, max_depth]).
 
     Args:
         frame: detections, depth and intrinsics of one colour image.
@@ -159,6 +180,33 @@ def map_frame(frame: DetectionFrame, T_world_camera: np.ndarray, cfg: MappingCon
     """
     check_frame(frame)
     T = check_transform(T_world_camera)
-    results = [map_instance(inst, frame.depth, frame.intrinsics, T, cfg, frame.stamp, stats)
-               for inst in frame.instances]
-    return FrameResult(objects=[r.obj for r in results if r.obj is not None], instances=results)
+    instances = frame.instances
+    warnings: List[Tuple[str, str]] = []
+    skip = set()
+    if cfg.max_detections and len(instances) > cfg.max_detections:
+        scores = np.array([i.score if math.isfinite(i.score) else -np.inf for i in instances])
+        order = np.argsort(-scores, kind='stable')
+        skip = set(int(j) for j in order[cfg.max_detections:])
+        n, cap = len(instances), cfg.max_detections
+        warnings.append(('too_many', '%d detections in one frame, more than max_detections = %d: '
+                         'mapped the %d highest-scored, skipped %d (raise max_detections, or '
+                         "check the detector's score threshold and NMS)" % (n, cap, cap, n - cap)))
+    results = []
+    for j, inst in enumerate(instances):
+        if j in skip:
+            results.append(InstanceResult(None, {'mask': int(np.count_nonzero(inst.mask))},
+                                          'too_many'))
+        else:
+            results.append(map_instance(inst, frame.depth, frame.intrinsics, T, cfg, frame.stamp,
+                                        stats))
+    tried = [r for r in results if 'projected' in r.counts]
+    if tried and all(r.counts['projected'] == 0 for r in tried) \
+            and any(r.counts.get('eroded', 0) > 0 for r in tried):
+        valid = 100.0 * _valid_depth_fraction(frame.depth, cfg)
+        warnings.append(('no_depth', 'no valid depth under any of the %d detections (%.1f %% of '
+                         'the depth image is valid: not 0/NaN/inf and within %g-%g m): check the '
+                         'depth encoding and depth_scale (16UC1: %g m per unit), min_depth and '
+                         'max_depth, and that depth is registered to the colour image'
+                         % (len(tried), valid, cfg.min_depth, cfg.max_depth, cfg.depth_scale)))
+    return FrameResult(objects=[r.obj for r in results if r.obj is not None], instances=results,
+                       warnings=warnings)

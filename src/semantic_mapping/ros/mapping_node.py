@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable, Dict, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 import rospy
@@ -29,17 +29,19 @@ from tf2_msgs.msg import TFMessage
 
 from semantic_mapping.mapping import FrameError, FrameResult, MappingConfig, map_frame
 from semantic_mapping.msg import DetectionArray, ObjectArray
-from semantic_mapping.ros.conversions import (ConversionError, msg_to_frame, object_to_msg,
-                                              stamp_to_sec, transform_to_matrix)
+from semantic_mapping.ros.conversions import (ConversionError, msg_to_frame_skipping,
+                                              object_to_msg, stamp_to_sec, transform_to_matrix)
 from semantic_mapping.ros.diagnostics import StatsPublisher
 from semantic_mapping.timing import StageStats
 
 #: Counters the node publishes on /diagnostics (all start at 0).
 COUNTERS = ('frames_received', 'frames_published', 'frames_dropped_busy',
-            'frames_dropped_bad_input', 'frames_dropped_no_transform', 'objects_received',
-            'objects_published', 'objects_dropped_too_few_points', 'objects_dropped_low_score',
-            'points_mask', 'points_projected', 'points_voxel', 'points_sor', 'points_ror',
-            'tf_resets')
+            'frames_dropped_bad_input', 'frames_dropped_no_transform',
+            'frames_dropped_duplicate', 'objects_received', 'objects_published',
+            'objects_dropped_too_few_points', 'objects_dropped_low_score',
+            'objects_dropped_bad_score', 'objects_dropped_bad_detection',
+            'objects_dropped_too_many', 'points_mask', 'points_projected', 'points_voxel',
+            'points_sor', 'points_ror', 'tf_resets', 'warnings')
 
 
 class DropFrame(Exception):
@@ -49,6 +51,46 @@ class DropFrame(Exception):
     def __init__(self, reason: str, text: str):
         super().__init__(text)
         self.reason = reason
+
+
+class KeyedThrottle:
+    """At most one message per ``key`` every ``period`` seconds (wall clock), so that one kind
+    of bad input does not hide another (``rospy.logwarn_throttle`` throttles per call site)."""
+
+    def __init__(self, period: float = 5.0, clock: Callable[[], float] = time.monotonic):
+        self.period = float(period)
+        self.clock = clock
+        self._last: Dict[str, float] = {}
+        self._lock = threading.Lock()
+
+    def ready(self, key: str) -> bool:
+        """True when a message of ``key`` may be logged now (and starts its quiet period)."""
+        now = self.clock()
+        with self._lock:
+            last = self._last.get(key)
+            if last is not None and now - last < self.period:
+                return False
+            self._last[key] = now
+            return True
+
+
+class DuplicateGuard:
+    """Recognizes a frame that was already handled: the same camera frame and stamp as the
+    previous one (a detection node restarted mid-frame, two detection nodes on one topic, a
+    bag with repeated messages). Mapping it again would count the same view twice in the
+    world model."""
+
+    def __init__(self):
+        self._last: Optional[Tuple[str, int, int]] = None
+
+    def seen(self, frame_id: str, stamp) -> bool:
+        key = (frame_id, int(stamp.secs), int(stamp.nsecs))
+        dup = key == self._last
+        self._last = key
+        return dup
+
+    def reset(self) -> None:
+        self._last = None
 
 
 class ResettingTfListener:
@@ -162,33 +204,70 @@ class MappingProcessor:
                     error = 'ROS time moved backwards while waiting'
             if t is None:
                 raise DropFrame('no_transform',
-                                'no transform from %r to %r at stamp %.6f (waited %.3f s): %s. '
+                                'no transform from %r to %r at stamp %.6f (waited %.3f s): %s.%s '
                                 'Is the camera in the tf tree (rosrun tf tf_monitor %s %s)? For a '
                                 'bag: use_sim_time:=true and rosbag play --clock.'
                                 % (camera_frame, world, stamp_to_sec(stamp),
-                                   self.cfg.tf_timeout, str(error).strip(), world, camera_frame))
+                                   self.cfg.tf_timeout, str(error).strip(),
+                                   self._stamp_hint(stamp), world, camera_frame))
         return transform_to_matrix(t.transform)
+
+    def _stamp_hint(self, stamp: rospy.Time) -> str:
+        """' The stamp is ... ahead of / behind ROS time ...' when it is far off, else ''."""
+        try:
+            now = rospy.Time.now()
+        except rospy.ROSException:
+            return ''
+        if now.is_zero():
+            return ''
+        ahead = (stamp - now).to_sec()
+        if ahead > 1.0:
+            return (' The stamp is %.3f s ahead of ROS time (%.3f): are the clocks synchronized '
+                    '(chrony) and is use_sim_time the same for every node?'
+                    % (ahead, now.to_sec()))
+        if -ahead > self.cfg.tf_cache_time:
+            return (' The stamp is %.3f s behind ROS time (%.3f), older than the %.1f s of tf '
+                    'history kept (tf_cache_time): a stale or replayed frame, or a detector '
+                    'falling far behind?' % (-ahead, now.to_sec(), self.cfg.tf_cache_time))
+        return ''
 
     def process(self, msg: DetectionArray) -> Tuple[ObjectArray, FrameResult]:
         """Map one frame.
+
+        A detection that cannot be decoded (mask not of its box's size, colour or truncated
+        mask) or has a NaN/inf score is left out and counted; the frame's other detections are
+        mapped. The result's ``warnings`` name those and other suspicious input (no valid depth
+        under any detection, more than ``max_detections``) with what to do.
 
         Returns:
             (the ObjectArray to publish, the per-detection results with point counts).
 
         Raises:
-            DropFrame: bad input (encoding, depth/camera_info or box/depth size mismatch, zero
-                focal length) or no usable transform. The text names frames and stamps.
+            DropFrame: bad input (encoding, step, truncated data, depth/camera_info or
+                box/depth size mismatch, zero or non-finite focal length, zero stamp) or no
+                usable transform. The text names frames and stamps and what to do.
         """
         t0 = time.perf_counter()
         stats = self.stats
         stamp = msg.header.stamp
         with stats.time('convert'):
             try:
-                frame = msg_to_frame(msg)
+                frame, skipped = msg_to_frame_skipping(msg)
             except ConversionError as exc:
                 raise DropFrame('bad_input', 'frame %r at stamp %.6f: %s'
                                 % (msg.header.frame_id, stamp_to_sec(stamp), exc))
-        stats.count('objects_received', len(frame.instances))
+        stats.count('objects_received', len(frame.instances) + len(skipped))
+        warnings: List[Tuple[str, str]] = []
+        if skipped:
+            stats.count('objects_dropped_bad_detection', len(skipped))
+            warnings.append(('bad_detection', 'left out %d of %d detections: %s'
+                             % (len(skipped), len(msg.detections),
+                                '; '.join(text for _, text in skipped[:3])
+                                + ('; ...' if len(skipped) > 3 else ''))))
+        if frame.instances and stamp.is_zero():
+            raise DropFrame('bad_input', 'frame %r has a zero header.stamp: the transform at the '
+                            'image time cannot be looked up (tf2 would give the latest one); the '
+                            'detection node must copy the colour image header' % frame.frame_id)
         if frame.instances:
             with stats.time('tf'):
                 T_world_camera = self.lookup(frame.frame_id, stamp)
@@ -199,6 +278,10 @@ class MappingProcessor:
                                 % (frame.frame_id, frame.stamp, exc))
         else:
             result = FrameResult(objects=[], instances=[])
+        where = 'frame %r at stamp %.6f: ' % (frame.frame_id, frame.stamp)
+        result.warnings = [(kind, where + text) for kind, text in warnings + result.warnings]
+        if result.warnings:
+            stats.count('warnings', len(result.warnings))
         with stats.time('to_msg'):
             out = ObjectArray()
             out.header.stamp = stamp
@@ -240,6 +323,8 @@ class MappingNode:
         self._cv = threading.Condition()
         self._pending: Optional[Tuple[DetectionArray, float]] = None
         self._last_stamp: Optional[float] = None
+        self.duplicates = DuplicateGuard()
+        self.throttle = KeyedThrottle(5.0)
         self._running = True
         self.pub = rospy.Publisher('~objects', ObjectArray, queue_size=5)
         self.stats_pub = StatsPublisher(self.stats, cfg.stats_period, cfg.stats_log_every)
@@ -278,22 +363,36 @@ class MappingNode:
             self.listener.reset('frame stamp jumped back from %.3f to %.3f s' % (last, stamp))
         self._resets_seen = self.listener.resets
 
+    def _warn(self, key: str, text: str, error: bool = False) -> None:
+        """Log ``text`` unless a message of the same ``key`` was logged in the last 5 s."""
+        if self.throttle.ready(key):
+            (rospy.logerr if error else rospy.logwarn)('%s: %s' % (rospy.get_name(), text))
+
     def _handle(self, msg: DetectionArray, received: float) -> None:
         self._check_jump(msg)
+        if self.duplicates.seen(msg.header.frame_id, msg.header.stamp):
+            self.stats.count('frames_dropped_duplicate')
+            self._warn('duplicate', 'dropped frame %r at stamp %.6f: the same camera frame and '
+                       'stamp as the previous frame (mapping it again would count that view '
+                       'twice); is a second detection node publishing, or does the bag repeat '
+                       'messages?' % (msg.header.frame_id, stamp_to_sec(msg.header.stamp)))
+            return
         try:
-            out, _ = self.processor.process(msg)
+            out, result = self.processor.process(msg)
         except rospy.ROSInterruptException:
             return  # shutting down
         except DropFrame as exc:
             self.stats.count('frames_dropped_' + exc.reason)
-            rospy.logwarn_throttle(5.0, '%s: dropped a frame: %s' % (rospy.get_name(), exc))
+            self._warn(exc.reason, 'dropped a frame: %s' % exc)
             return
         except Exception as exc:  # noqa: BLE001 - a bad frame must not stop the node
             self.stats.count('frames_dropped_bad_input')
-            rospy.logerr_throttle(5.0, '%s: dropped frame %r at stamp %.6f: unexpected %s: %s'
-                                  % (rospy.get_name(), msg.header.frame_id,
-                                     stamp_to_sec(msg.header.stamp), type(exc).__name__, exc))
+            self._warn('unexpected', 'dropped frame %r at stamp %.6f: unexpected %s: %s'
+                       % (msg.header.frame_id, stamp_to_sec(msg.header.stamp),
+                          type(exc).__name__, exc), error=True)
             return
+        for kind, text in result.warnings:
+            self._warn('input_' + kind, text)
         with self.stats.time('publish'):
             try:
                 self.pub.publish(out)
