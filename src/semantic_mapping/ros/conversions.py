@@ -8,7 +8,7 @@ cv_bridge is not used: images are read and written with numpy. Functions raise
 from __future__ import annotations
 
 import sys
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import rospy
@@ -404,3 +404,32 @@ def msg_to_object(msg: Object) -> ObjectRecord:
         track_id=int(msg.track_id), id=int(msg.id), first_seen=stamp_to_sec(msg.first_seen),
         last_seen=stamp_to_sec(msg.last_seen), n_detections=int(msg.n_detections),
         confirmed=bool(msg.confirmed), dynamic=bool(msg.dynamic))
+
+
+def msg_to_frame_skipping(msg: DetectionArray) -> Tuple[DetectionFrame, List[Tuple[int, str]]]:
+    """Like :func:`msg_to_frame`, but a detection that cannot be decoded (mask size not its
+    box's, a colour mask, a truncated or zero-size mask image) is left out instead of failing
+    the frame; the depth and camera_info must still be good.
+
+    Returns:
+        (the frame with the good detections in their order, ``(index in msg.detections,
+        what was wrong)`` for each one left out).
+
+    Raises:
+        ConversionError: unusable camera_info or depth image, or their sizes differ.
+    """
+    intr = intrinsics_from_camera_info(msg.camera_info)
+    depth = image_to_depth(msg.depth)
+    if depth.shape != (intr.height, intr.width):
+        raise ConversionError('depth image is %dx%d but camera_info says %dx%d; depth must be '
+                              'registered to the colour image (e.g. aligned_depth_to_color)'
+                              % (depth.shape[1], depth.shape[0], intr.width, intr.height))
+    instances: List[Instance] = []
+    skipped: List[Tuple[int, str]] = []
+    for i, det in enumerate(msg.detections):
+        try:
+            instances.append(msg_to_instance(det))
+        except ConversionError as exc:
+            skipped.append((i, 'detection %d (%r): %s' % (i, det.label, exc)))
+    return (DetectionFrame(stamp=stamp_to_sec(msg.header.stamp), frame_id=msg.header.frame_id,
+                           instances=instances, depth=depth, intrinsics=intr), skipped)
