@@ -62,11 +62,11 @@ GOALS: List[Goal] = [
     Goal('Mapping: per frame at 5 objects', 'bench_mapping', r'^frame_callback_default$', 5.0, '<=',
          'mapping 10 ms per frame'),
     Goal('World: update per object, 1000 stored (merge, same side)', 'bench_world',
-         r'^update per object, merge same side, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
+         r'^(world )?update per object, merge same side, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
     Goal('World: update per object, 1000 stored (merge, new face)', 'bench_world',
-         r'^update per object, merge new side, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
+         r'^(world )?update per object, merge new side, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
     Goal('World: update per object, 1000 stored (insert)', 'bench_world',
-         r'^update per object, insert, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
+         r'^(world )?update per object, insert, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
     Goal('Offline mapper, ground-truth detector, ~3 objects per frame', 'bench_e2e',
          r'^offline lab, ground truth, ~3 objects per frame: frames/s$', 100.0, '>=',
          '11 FPS whole system at ~2 objects per frame', unit='frames/s'),
@@ -157,7 +157,7 @@ def sublinear_rows(records: Sequence[Record]) -> List[Dict[str, Any]]:
         n = r.get('params', {}).get('objects_per_frame')
         if r.get('script') != 'bench_world' or n is None or 'cpu' in r['name'].lower():
             continue
-        if not r['name'].startswith('update per frame'):
+        if not re.match(r'(world )?update per frame', r['name']):
             continue
         key = re.sub(r'\(?\b%s\b objects?\)?' % re.escape(str(n)), 'N objects', r['name'])
         series.setdefault(key, []).append((float(n), float(r['median'])))
@@ -300,17 +300,22 @@ class PlotSpec:
     pattern: str = ''
     xlabel: str = ''
     logx: bool = False
+    exclude: str = r'CPU|cpu'
+    diagonal: bool = False      # draw y = x (e.g. "keeps up with the input")
 
 
 PLOTS: List[PlotSpec] = [
     PlotSpec('mapping_vs_objects.png', 'Mapping: time per frame vs objects per frame',
              'bench_mapping', 'detections', 'ms', r'callback', 'detections (objects) per frame'),
     PlotSpec('world_vs_stored.png', 'World: update time vs objects stored', 'bench_world',
-             'stored', 'ms', r'^update', 'objects stored', logx=True),
+             'stored', 'ms', r'^(world )?update(?!.*objects per frame)', 'objects stored',
+             logx=True),
     PlotSpec('world_vs_objects_per_frame.png', 'World: update time per frame vs objects per frame',
-             'bench_world', 'objects_per_frame', 'ms', r'^update', 'objects per frame'),
+             'bench_world', 'objects_per_frame', 'ms', r'^(world )?update per frame.*objects per frame',
+             'objects per frame'),
     PlotSpec('live_rate.png', 'Live pipeline: frames mapped per second vs input rate',
-             'bench_e2e', 'input_hz', 'frames/s', r'^live mapped rate', 'input rate (Hz)'),
+             'bench_e2e', 'input_hz', 'frames/s', r'^live mapped rate', 'input rate (Hz)',
+             diagonal=True),
     PlotSpec('live_drops.png', 'Live pipeline: frames dropped vs input rate', 'bench_e2e',
              'input_hz', 'frames', r'^live dropped frames', 'input rate (Hz)'),
 ]
@@ -325,9 +330,12 @@ def _series(records: Sequence[Record], spec: PlotSpec) -> Dict[str, List[Tuple[f
             continue
         if spec.pattern and not re.search(spec.pattern, r['name']):
             continue
+        if spec.exclude and re.search(spec.exclude, r['name']):
+            continue
         key = re.sub(r'\s*\b%s\b\s*(?:%s)?' % (re.escape('%g' % x), re.escape(spec.x)), ' ',
                      r['name'])
-        key = re.sub(r'\s+', ' ', key.replace('()', '')).strip(' ,')
+        key = re.sub(r'\s+', ' ', key.replace('()', ''))
+        key = re.sub(r'(\s*,)+', ',', key).strip(' ,')
         out.setdefault(key, []).append((float(x), float(r['median']), float(r.get('p90', r['median']))))
     return out
 
@@ -354,6 +362,9 @@ def make_plots(records: Sequence[Record], plot_dir: str,
             xs, med, p90 = zip(*pts)
             ax.plot(xs, med, marker='o', label=key[:60])
             ax.fill_between(xs, med, p90, alpha=0.15)
+        if spec.diagonal:
+            hi = max(x for pts in series.values() for x, _, _ in pts)
+            ax.plot([0, hi], [0, hi], 'k--', lw=0.8, label='y = x (keeps up)')
         if spec.logx:
             ax.set_xscale('log')
         ax.set_xlabel(spec.xlabel or spec.x)

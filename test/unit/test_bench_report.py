@@ -26,7 +26,7 @@ def _fixture(tmp_path):
         world.append(record('update per object, merge same side, %d stored' % stored, 'ms',
                             [ms, ms * 1.2, ms * 0.9], stored=stored))
     for n, ms in ((1, 3.0), (5, 9.0), (10, 14.0)):      # grows slower than the object count
-        world.append(record('update per frame, %d objects, 1000 stored' % n, 'ms', [ms],
+        world.append(record('world update per frame, %d objects per frame, 1000 stored' % n, 'ms', [ms],
                             objects_per_frame=n, stored=1000))
     world.append(record('update per object, merge new side, 1000 stored', 'ms', [7.0], stored=1000))
     _write(str(out), 'bench_world', world)

@@ -1,0 +1,394 @@
+"""End to end: the offline mapper's frames per second and the live pipeline's sustained rate.
+
+``python -m bench bench_e2e`` (or ``python bench/bench_e2e.py [--only offline|live]``):
+
+- offline mapper (:class:`semantic_mapping.ros.offline.OfflineMapper`, what
+  ``tools/offline_mapper`` runs) on a 10 s recording of the simulator's ``lab`` scene with the
+  ground-truth detector (no network): every object (~9 per frame), and only instances of at
+  least ``MIN_PIXELS_3`` visible pixels (~3 objects per frame, the issue's goal). Frames per
+  second (wall and process CPU), wall time per frame, and ms per frame of each stage (read,
+  detection, mapping, world);
+- offline mapper with the ONNX detector (shared int8 model, CPU) on the first ``KITCHEN_FRAMES``
+  frames of the shared real clip (7-Scenes redkitchen, via ``tools/frames_to_bag``): frames per
+  second with and without ``session.run``;
+- the live ROS pipeline (``semantic_mapping.launch``, ground-truth detector, ``use_sim_time``) on
+  a private master while ``rosbag play --clock -r R`` plays the lab recording at R = 0.5, 1, 2, 3
+  (15, 30, 60, 90 Hz): frames mapped per second, frames dropped (played colour frames that never
+  reached the world model; per node: detection ``dropped_frames``, mapping
+  ``frames_dropped_busy``, world ``dropped``, and what the subscriber queues lost), and the
+  highest input rate with zero drops.
+
+The recordings are cached in ``bench/out/cache/`` (made once; ~1 minute).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from typing import Any, Dict, List, Optional
+
+os.environ.setdefault('OMP_NUM_THREADS', '1')   # as the nodes and tools run Open3D
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import numpy as np  # noqa: E402
+
+from bench.common import OUT_DIR, record, write_results  # noqa: E402
+
+CACHE = os.path.join(OUT_DIR, 'cache')
+SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED', os.path.join(os.path.dirname(ROOT), 'shared'))
+LAB_SECONDS = 10.0
+#: ground-truth instances with fewer visible pixels are left out: ~3 objects per frame in the lab
+MIN_PIXELS_3 = 7000
+KITCHEN_FRAMES = 40
+RATES = (0.5, 1.0, 2.0, 3.0)
+BAG_HZ = 30.0
+
+
+def log(msg: str) -> None:
+    print('[bench_e2e %s] %s' % (time.strftime('%H:%M:%S'), msg), flush=True)
+
+
+def tool(name: str, args: List[str], timeout: float) -> None:
+    cmd = [sys.executable, os.path.join(ROOT, 'tools', name)] + args
+    p = subprocess.run(cmd, timeout=timeout, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    if p.returncode != 0:
+        raise RuntimeError('%s exited with %d:\n%s' % (' '.join(cmd), p.returncode,
+                                                       p.stdout.decode(errors='replace')[-2000:]))
+
+
+def lab_bag() -> str:
+    """The lab recording (make_sim_bag reuses an identical one)."""
+    bag = os.path.join(CACHE, 'lab_%gs_%gHz.bag' % (LAB_SECONDS, BAG_HZ))
+    t0 = time.monotonic()
+    tool('make_sim_bag', ['--config', os.path.join(ROOT, 'config', 'sim.yaml'), '--scene', 'lab',
+                          '--seconds', str(LAB_SECONDS), '--rate', str(BAG_HZ), '--out', bag],
+         timeout=900)
+    log('lab bag %s (%.0f s)' % (os.path.relpath(bag, ROOT), time.monotonic() - t0))
+    return bag
+
+
+def kitchen_bag() -> Optional[str]:
+    folder = os.path.join(SHARED, 'data', 'redkitchen')
+    if not os.path.isdir(folder):
+        log('no %s: the ONNX run is skipped' % folder)
+        return None
+    bag = os.path.join(CACHE, 'redkitchen_%d.bag' % KITCHEN_FRAMES)
+    if not os.path.exists(bag):
+        os.makedirs(CACHE, exist_ok=True)
+        tool('frames_to_bag', ['--in', folder, '--out', bag + '.part', '--max-frames',
+                               str(KITCHEN_FRAMES)], timeout=600)
+        os.replace(bag + '.part', bag)
+    return bag
+
+
+def configs(**det: Any):
+    from semantic_mapping.config import config_from_dict, load_yaml
+    from semantic_mapping.detection.config import DetectionConfig
+    from semantic_mapping.mapping import MappingConfig
+    from semantic_mapping.world import WorldConfig
+
+    def load(cls, name, overrides):
+        values = load_yaml(os.path.join(ROOT, 'config', name + '.yaml'))
+        for k, v in overrides.items():
+            if isinstance(v, dict):
+                values.setdefault(k, {}).update(v)
+            else:
+                values[k] = v
+        return config_from_dict(cls, values)
+    mcfg = load(MappingConfig, 'mapping', {})
+    return (load(DetectionConfig, 'detection', det), mcfg,
+            load(WorldConfig, 'world', {'frame_id': mcfg.world_frame}))
+
+
+# ---------------------------------------------------------------------------------- offline
+
+def offline(bag: str, label: str, records: List[Dict[str, Any]], **det: Any) -> None:
+    from semantic_mapping.ros.offline import OfflineMapper, default_model_path
+
+    dcfg, mcfg, wcfg = configs(**det)
+    if dcfg.backend == 'onnx' and not dcfg.model_path:
+        dcfg.model_path = default_model_path()
+    mapper = OfflineMapper(dcfg, mcfg, wcfg)
+    per_frame: List[float] = []
+    inner = mapper._frame
+
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return inner(*a, **k)
+        finally:
+            per_frame.append(time.perf_counter() - t0)
+    mapper._frame = timed
+    c0 = time.process_time()
+    res = mapper.run(bag, '', progress=False)
+    cpu = time.process_time() - c0
+    n = max(res.frames, 1)
+    counters = mapper.detection_stats.counters()
+    params = {'bag': os.path.basename(bag), 'detector': dcfg.backend, 'frames': res.frames,
+              'mapped': res.mapped, 'objects_per_frame': round(counters.get('detections', 0) / n, 2),
+              'objects_in_map': res.objects, 'wall_s': round(res.seconds, 2),
+              'cpu_s': round(cpu, 2)}
+    if dcfg.backend == 'ground_truth':
+        params['min_pixels'] = dcfg.ground_truth.min_pixels
+    fps = res.frames / max(res.seconds, 1e-9)
+    records.append(record('offline %s: frames/s' % label, 'frames/s', [fps], **params))
+    records.append(record('offline %s: frames/s of process CPU' % label, 'frames/s',
+                          [res.frames / max(cpu, 1e-9)], **params))
+    if per_frame:
+        records.append(record('offline %s: wall time per frame' % label, 'ms',
+                              np.asarray(per_frame) * 1e3, **params))
+    for stage, seconds in res.stage_seconds.items():
+        records.append(record('offline %s: stage %s' % (label, stage), 'ms/frame',
+                              [1e3 * seconds / n], **params))
+    if dcfg.backend == 'onnx':
+        run = float(sum(mapper.detection_stats._samples.get('inference', ())))  # noqa: SLF001
+        outside = max(res.seconds - run, 1e-9)
+        records.append(record('offline %s: frames/s outside session.run' % label, 'frames/s',
+                              [res.frames / outside], session_run_s=round(run, 2), **params))
+    log('%s: %d frames in %.1f s (%.1f frames/s, %.1f per CPU second), %.2f objects/frame; '
+        'stages ms/frame: %s' % (label, res.frames, res.seconds, fps, res.frames / max(cpu, 1e-9),
+                                 params['objects_per_frame'],
+                                 ', '.join('%s %.1f' % (k, 1e3 * v / n)
+                                           for k, v in res.stage_seconds.items())))
+
+
+# ------------------------------------------------------------------------------------- live
+
+class Listener:
+    """Counts ObjectArray messages on /objects and keeps each node's latest /diagnostics."""
+
+    def __init__(self):
+        import rospy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rosgraph_msgs.msg import Clock
+        from semantic_mapping.msg import ObjectArray
+        self.rospy = rospy
+        self.lock = threading.Lock()
+        self.objects = 0
+        self.diag: Dict[str, Dict[str, str]] = {}
+        self.subs = [rospy.Subscriber('/objects', ObjectArray, self._on_objects, queue_size=100),
+                     rospy.Subscriber('/diagnostics', DiagnosticArray, self._on_diag,
+                                      queue_size=20)]
+        self.clock = rospy.Publisher('/clock', Clock, queue_size=1)
+        self.Clock = Clock
+
+    def reset(self) -> None:
+        with self.lock:
+            self.objects = 0
+            self.diag = {}
+
+    def _on_objects(self, msg) -> None:
+        with self.lock:
+            self.objects += 1
+
+    def _on_diag(self, msg) -> None:
+        with self.lock:
+            for st in msg.status:
+                self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def counter(self, node: str, key: str) -> int:
+        with self.lock:
+            try:
+                return int(float(self.diag.get(node, {}).get(key, 0)))
+            except ValueError:
+                return 0
+
+    def medians(self) -> Dict[str, Dict[str, float]]:
+        """Per node, the median ms of each timed stage (its latest diagnostics)."""
+        out: Dict[str, Dict[str, float]] = {}
+        with self.lock:
+            for node, values in self.diag.items():
+                for k, v in values.items():
+                    if k.endswith(' median ms'):
+                        try:
+                            out.setdefault(node, {})[k[:-len(' median ms')]] = round(float(v), 2)
+                        except ValueError:
+                            pass
+        return out
+
+    def tick_clock(self, t: float) -> None:
+        self.clock.publish(self.Clock(clock=self.rospy.Time.from_sec(t)))
+
+
+def node_cpu(launch_pid: int) -> Dict[str, float]:
+    """CPU seconds (user + system) so far of each node roslaunch started, by node name."""
+    import psutil
+    out: Dict[str, float] = {}
+    try:
+        children = psutil.Process(launch_pid).children(recursive=True)
+    except psutil.Error:
+        return out
+    for p in children:
+        try:
+            cmd = ' '.join(p.cmdline())
+            t = p.cpu_times()
+        except psutil.Error:
+            continue
+        for name in ('detection', 'mapping', 'world'):
+            if '__name:=%s' % name in cmd:
+                out[name] = t.user + t.system
+    return out
+
+
+def wait_cpu(p: subprocess.Popen, timeout: float) -> float:
+    """Wait for ``p`` to end; returns the CPU seconds it used (sampled until it exits)."""
+    import psutil
+    deadline = time.monotonic() + timeout
+    used = 0.0
+    try:
+        proc = psutil.Process(p.pid)
+    except psutil.Error:
+        proc = None
+    while p.poll() is None:
+        if time.monotonic() > deadline:
+            raise TimeoutError('rosbag play still running after %.0f s' % timeout)
+        if proc is not None:      # the rosbag script runs the C++ player as its child
+            try:
+                used = sum(t.user + t.system for t in
+                           [proc.cpu_times()] + [c.cpu_times() for c in proc.children(True)])
+            except psutil.Error:
+                pass
+        time.sleep(0.2)
+    return used
+
+
+def bag_frames(bag: str):
+    import rosbag
+    from semantic_mapping.ros.bag_writer import BagTopics
+    tp = BagTopics()
+    with rosbag.Bag(bag) as b:
+        info = b.get_type_and_topic_info().topics
+        return info[tp.color].message_count, b.get_end_time(), [
+            t for t in (tp.color, tp.depth, tp.color_info, tp.instance_mask, tp.tf, tp.tf_static)
+            if t in info]
+
+
+def live(bag: str, records: List[Dict[str, Any]], rates=RATES) -> None:
+    from semantic_mapping.ros.session import RosSession, wait_until_settled
+
+    n_color, end_time, topics = bag_frames(bag)
+    sustained = 0.0
+    with RosSession() as ros:
+        os.environ['ROS_MASTER_URI'] = ros.uri
+        os.environ['ROS_IP'] = '127.0.0.1'
+        import rospy
+        rospy.init_node('bench_e2e', anonymous=True, disable_signals=True)
+        lis = Listener()
+        try:
+            for rate in rates:
+                hz = BAG_HZ * rate
+                map_dir = tempfile.mkdtemp(prefix='bench_e2e_map_')
+                launch = ros.launch('semantic_mapping', 'semantic_mapping.launch',
+                                    ['use_sim_time:=true', 'backend:=ground_truth',
+                                     'map_dir:=%s' % map_dir], log_name='roslaunch_%g' % rate)
+                try:
+                    ros.wait_for_nodes(['/detection', '/mapping', '/world'], timeout=120)
+                    _wait_subscribed(ros, {'/detection_results': '/mapping', '/objects': '/world'})
+                    lis.reset()
+                    cpu0 = node_cpu(launch.pid)
+                    t0 = time.monotonic()
+                    play = ros.popen(['rosbag', 'play', '--clock', '-q', '--wait-for-subscribers',
+                                      '-r', str(rate), bag, '--topics'] + topics,
+                                     log_name='rosbag_play_%g' % rate)
+                    play_cpu = wait_cpu(play, LAB_SECONDS / rate * 3 + 60)
+                    t_play = time.monotonic() - t0
+                    # keep the sim clock going (diagnostics and workers run on it) until the
+                    # world node has taken every frame that is still on its way
+                    t_sim = [end_time]
+
+                    def poll():
+                        t_sim[0] += 0.1
+                        lis.tick_clock(t_sim[0])
+                        return (lis.objects, lis.counter('/world', 'frames'))
+                    wait_until_settled(poll, timeout=20.0, quiet=2.0, interval=0.1)
+                    cpu1 = node_cpu(launch.pid)
+                    world = lis.counter('/world', 'frames')
+                    mapped = lis.objects
+                    det_drop = lis.counter('/detection', 'dropped_frames')
+                    map_drop = lis.counter('/mapping', 'frames_dropped_busy')
+                    world_drop = lis.counter('/world', 'dropped')
+                    got = world if world else mapped
+                    dropped = max(n_color - got, 0)
+                    lost = max(dropped - det_drop - map_drop - world_drop, 0)
+                    params = {'input_hz': hz, 'play_rate': rate, 'frames_played': n_color,
+                              'played_in_s': round(t_play, 2), 'objects_messages': mapped,
+                              'world_frames': world, 'detection_dropped': det_drop,
+                              'mapping_dropped_busy': map_drop, 'world_dropped': world_drop,
+                              'lost_in_queues': lost,
+                              'node_cpu_s': dict((k, round(cpu1[k] - cpu0.get(k, 0.0), 2))
+                                                 for k in cpu1),
+                              'rosbag_play_cpu_s': round(play_cpu, 2),
+                              'stage_median_ms': lis.medians()}
+                    records.append(record('live mapped rate, input %g Hz' % hz, 'frames/s',
+                                          [got / max(t_play, 1e-9)], **params))
+                    records.append(record('live dropped frames, input %g Hz' % hz, 'frames',
+                                          [dropped], **params))
+                    log('live -r %g (%g Hz): %d of %d frames reached the world node in %.1f s; '
+                        'dropped %d (detection %d, mapping %d, world %d, queues %d); CPU s: nodes '
+                        '%s, rosbag play %.1f; stage medians ms %s'
+                        % (rate, hz, got, n_color, t_play, dropped, det_drop, map_drop,
+                           world_drop, lost, params['node_cpu_s'], play_cpu,
+                           params['stage_median_ms']))
+                    if dropped == 0:
+                        sustained = max(sustained, hz)
+                    if play.returncode != 0:
+                        log('rosbag play exited with %s; see %s' % (play.returncode,
+                                                                    ros.log_path('rosbag_play_%g' % rate)))
+                finally:
+                    ros.stop(launch)
+                if dropped > n_color // 2:
+                    break
+        finally:
+            rospy.signal_shutdown('bench done')
+    records.append(record('live sustained rate (zero drops)', 'Hz', [sustained],
+                          rates=list(rates), detector='ground_truth', bag=os.path.basename(bag)))
+
+
+def _wait_subscribed(ros, wanted: Dict[str, str], timeout: float = 60.0) -> None:
+    """Wait until each topic has the given node among its subscribers."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        subs = dict((t, set(n)) for t, n in ros.system_state()[1])
+        if all(node in subs.get(topic, ()) for topic, node in wanted.items()):
+            return
+        time.sleep(0.2)
+    raise TimeoutError('subscriptions not up after %.0f s: %s' % (timeout, wanted))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--only', choices=['offline', 'live'])
+    ap.add_argument('--rates', type=float, nargs='+', default=list(RATES),
+                    help='rosbag play rates for the live run')
+    args = ap.parse_args()
+    records: List[Dict[str, Any]] = []
+    failures = []
+    bag = lab_bag()
+    if args.only in (None, 'offline'):
+        offline(bag, 'lab, ground truth, ~3 objects per frame', records,
+                backend='ground_truth', ground_truth={'min_pixels': MIN_PIXELS_3})
+        offline(bag, 'lab, ground truth, all objects', records, backend='ground_truth')
+        kb = kitchen_bag()
+        if kb is not None:
+            try:
+                offline(kb, 'redkitchen, onnx (shared int8 model, CPU)', records, backend='onnx')
+            except Exception as exc:  # noqa: BLE001 - the live part still runs; recorded below
+                failures.append('onnx offline run: %s: %s' % (type(exc).__name__, exc))
+    if args.only in (None, 'live'):
+        try:
+            live(bag, records, args.rates)
+        except Exception as exc:  # noqa: BLE001 - keep the offline records
+            failures.append('live pipeline: %s: %s' % (type(exc).__name__, exc))
+    write_results('bench_e2e', records)
+    if failures:
+        sys.exit('bench_e2e: ' + '; '.join(failures))
+
+
+if __name__ == '__main__':
+    main()
