@@ -24,7 +24,8 @@ Ground-truth backend: the simulator's ``lab`` scene at 640x480, instance images 
 its path: ``GroundTruthBackend.infer`` alone and the whole callback (32SC1 instance image in,
 DetectionArray out), wall and thread CPU time.
 
-``BENCH_REPEAT`` (default 30) iterations per model; about 2 minutes on a loaded 2-core machine.
+``BENCH_REPEAT`` (default 30) iterations per model, fewer (at least 10) when a model has used
+``BENCH_BUDGET_S`` (default 35 s); about 30 s on a quiet 2-core machine, 2 minutes at load 8.
 Run: ``scripts/rosenv.sh .venv/bin/python bench/bench_detection.py``.
 """
 
@@ -55,6 +56,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED',
                         os.path.normpath(os.path.join(HERE, '..', '..', 'shared')))
 REPEAT = int(os.environ.get('BENCH_REPEAT', '30'))
+BUDGET_S = float(os.environ.get('BENCH_BUDGET_S', '35'))  # per model; at least 10 iterations
 MODEL_DIR = os.path.join(OUT_DIR, 'models')
 INT8 = os.path.join(SHARED, 'models', 'yolov8n-seg-coco-int8.onnx')
 
@@ -121,7 +123,11 @@ def bench_model(label: str, path: str, source: str, rgb: np.ndarray, msgs) -> Li
     seg.run = timed_run
     run_ms, whole_ms, run_cpu, whole_cpu = [], [], [], []
     n_det = 0
-    for _ in range(REPEAT):
+    start = time.perf_counter()
+    for i in range(REPEAT):
+        if i >= 10 and time.perf_counter() - start > BUDGET_S:
+            print('%s: stopped after %d iterations (BENCH_BUDGET_S %.0f s)' % (label, i, BUDGET_S))
+            break
         c0, t0 = time.process_time(), time.perf_counter()
         real_run(blob)
         run_ms.append(time.perf_counter() - t0)
@@ -133,7 +139,7 @@ def bench_model(label: str, path: str, source: str, rgb: np.ndarray, msgs) -> Li
     seg.run = real_run
     n_raw = len(backend.infer(rgb))
     run_ms, whole_ms = np.asarray(run_ms) * 1e3, np.asarray(whole_ms) * 1e3
-    outside = whole_ms - np.asarray(inner[-REPEAT:]) * 1e3
+    outside = whole_ms - np.asarray(inner[-len(whole_ms):]) * 1e3
     params = {'model': os.path.basename(path), 'precision': label.split()[0], 'source': source,
               'input size': '%dx%d' % (seg.input_size[1], seg.input_size[0]),
               'image': '640x480 tum_frame', 'detections': n_raw, 'tracked': n_det,
