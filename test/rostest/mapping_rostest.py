@@ -212,6 +212,46 @@ class MappingTest(unittest.TestCase):
             time.sleep(0.2)
         self.fail('frame counters do not add up after a burst: %s' % n)
 
+    def test_2_7_malformed_input_then_good_frame(self):
+        # issue 8: malformed messages from a careless publisher; the node drops or trims them,
+        # counts them, and maps the next good frame
+        base = int(self.counter('frames_dropped_bad_input', 0))
+        enc = frame(103.0, [box(10, 10, 50, 50, 'cup', 1)])
+        enc.depth.encoding = 'rgb8'
+        self.assertIsNone(self.send(enc, timeout=3.0))
+        trunc = frame(103.1, [box(10, 10, 50, 50, 'cup', 1)])
+        trunc.depth.data = trunc.depth.data[:1000]
+        self.assertIsNone(self.send(trunc, timeout=3.0))
+        self.counter('frames_dropped_bad_input', base + 2)
+        # a NaN score and a mask that does not fit its box: only those two are left out
+        mixed = frame(103.2, [box(10, 10, 50, 50, 'nan', 1), box(100, 100, 40, 40, 'misfit', 2),
+                              box(300, 200, 60, 60, 'cup', 3)])
+        mixed.detections[0].score = float('nan')
+        mixed.detections[1].box.width = 30
+        out = self.send(mixed)
+        self.assertIsNotNone(out, 'a frame with two bad detections gave no ObjectArray')
+        self.assertEqual([o.label for o in out.objects], ['cup'])
+        self.check_world_points(out.objects[0], 300, 200, 60, 60)
+        self.counter('objects_dropped_bad_score', 1)
+        self.counter('objects_dropped_bad_detection', 1)
+        # hundreds of detections: capped at max_detections (100), highest scores first
+        many = [Instance(class_id=1, label='speck', score=0.5 + (k % 50) / 100.0,
+                         box=(20 + 30 * (k % 20), 20 + 30 * (k // 20), 10, 10),
+                         mask=np.ones((10, 10), bool), track_id=k) for k in range(300)]
+        out = self.send(frame(103.4, many))
+        self.assertIsNotNone(out, 'no ObjectArray for a frame with 300 detections')
+        self.assertLessEqual(len(out.objects), 100)
+        self.counter('objects_dropped_too_many', 200)
+        # the same frame twice: mapped once
+        again = frame(103.6, [box(300, 200, 60, 60, 'cup', 3)])
+        self.assertIsNotNone(self.send(again))
+        self.pub.publish(again)
+        self.counter('frames_dropped_duplicate', 1)
+        good = frame(103.8, [box(200, 150, 80, 80, 'book', 4)])
+        out = self.send(good)
+        self.assertIsNotNone(out, 'the node stopped mapping after malformed input')
+        self.check_world_points(out.objects[0], 200, 150, 80, 80)
+
     def test_3_bag_loop(self):
         # a moving camera (dynamic tf) before the loop
         before = frame(self.clock.now() - 0.3, [box(200, 150, 80, 80, 'book', 4)],
