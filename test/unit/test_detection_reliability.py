@@ -435,3 +435,43 @@ def test_metadata_names_are_never_evaluated(tmp_path):
     seg = YoloSegmenter(path)
     assert seg.names == ['0', '1'] and not (tmp_path / 'pwned').exists()
     assert any('names' in n for n in seg.notes)
+
+
+def test_every_backend_is_capped_by_max_detections():
+    # 300 ground-truth instances (a 15 x 20 grid of cups), max_detections 25
+    m = np.zeros((480, 640), np.int32)
+    k = 0
+    for r in range(15):
+        for c in range(20):
+            k += 1
+            m[r * 32 + 2:r * 32 + 30, c * 32 + 2:c * 32 + 30] = (41 + 1) * 1000 + k
+    cfg = DetectionConfig(backend='ground_truth', max_detections=25)
+    stats = StageStats()
+    proc = FrameProcessor(GroundTruthBackend(), cfg, stats)
+    color, depth, info = messages(np.zeros((480, 640, 3), np.uint8))
+    mask = numpy_to_image(m, '32SC1', color.header)
+    msg, _, tracked = proc.process(color, depth, info, mask)
+    assert len(msg.detections) == len(tracked) == 25
+    assert any('300 instances in this frame, more than ~max_detections (25)' in w
+               for w in proc.warnings), proc.warnings
+    assert stats.counters()['capped_frames'] == 1
+
+
+def test_cap_keeps_the_highest_scores_and_puts_nan_last():
+    from semantic_mapping.detection.backend import Backend
+    from semantic_mapping.detection.pipeline import DetectionPipeline
+    from semantic_mapping.types import Instance
+
+    class FiveBoxes(Backend):
+        """Five fixed person boxes with scores 0.7, NaN, 0.9, 0.8, 0.95."""
+
+        def infer(self, rgb, instance_mask=None):
+            return [Instance(class_id=0, label='person', score=s, box=(10 * k, 0, 5, 5),
+                             mask=np.ones((5, 5), bool))
+                    for k, s in enumerate([0.7, float('nan'), 0.9, 0.8, 0.95])]
+
+    p = DetectionPipeline(FiveBoxes(), stats=StageStats(), max_detections=3)
+    out = p.process(np.zeros((10, 60, 3), np.uint8))  # first frame: tracks confirmed at once
+    assert [(i.box[0], round(i.score, 2)) for i in out] == [(20, 0.9), (30, 0.8), (40, 0.95)]
+    assert p.warnings == ['5 instances in this frame, more than ~max_detections (3); kept the 3 '
+                          'highest-scoring']

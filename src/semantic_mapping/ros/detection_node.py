@@ -75,7 +75,7 @@ class FrameProcessor:
                  topics: Optional[Dict[str, str]] = None):
         self.stats = stats
         self.backend = backend
-        self.pipeline = DetectionPipeline(backend, cfg.tracker, stats)
+        self.pipeline = DetectionPipeline(backend, cfg.tracker, stats, cfg.max_detections)
         self.needs_instance_mask = bool(backend.needs_instance_mask)
         self.topics = dict(TOPICS, **(topics or {}))
         self.size: Optional[Tuple[int, int]] = None
@@ -140,7 +140,7 @@ class FrameProcessor:
                                                                   + self.size + size))
         self.size = size
         tracked = self.pipeline.process(rgb, inst_mask)
-        self.warnings.extend(getattr(self.backend, 'frame_warnings', None) or [])
+        self.warnings.extend(self.pipeline.warnings)
         with self.stats.time('message'):
             msg = DetectionArray()
             msg.header = color.header
