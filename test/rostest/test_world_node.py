@@ -14,12 +14,14 @@ import rospy
 import rostest
 import yaml
 from sensor_msgs.msg import PointCloud2
+from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
 from semantic_mapping.msg import ObjectArray
 from semantic_mapping import testing
 from semantic_mapping.ros import conversions
-from semantic_mapping.srv import GetAllObjects, LoadMap
+from semantic_mapping.srv import (GetAllObjects, LoadMap, QueryObjects, RemoveObjects,
+                                  SaveMap)
 from semantic_mapping.types import ObjectRecord, OrientedBox
 
 
@@ -201,6 +203,86 @@ class WorldNodeTest(unittest.TestCase):
             deleted = any(m.action == Marker.DELETE and m.id == table.id for m in ma.markers)
         self.assertTrue(deleted)
         self.assertEqual([o.label for o in self._objects(clouds=False)], ['chair'])
+
+    def _fingerprint(self):
+        return [(o.id, o.label, o.n_detections, o.score, tuple(o.box_size.__getstate__()),
+                 len(o.cloud.data)) for o in self._objects()]
+
+    def test_6_bad_requests_and_inputs_change_nothing(self):
+        before = self._fingerprint()
+        save = rospy.ServiceProxy('/world/save_map', SaveMap)
+        load = rospy.ServiceProxy('/world/load_map', LoadMap)
+        query = rospy.ServiceProxy('/world/query_objects', QueryObjects)
+        remove = rospy.ServiceProxy('/world/remove_objects', RemoveObjects)
+        outside = os.path.join(os.path.dirname(os.path.realpath(self.map_dir)), 'outside_maps')
+        os.makedirs(outside, exist_ok=True)
+        link = os.path.join(self.map_dir, 'escape')
+        if not os.path.lexists(link):
+            os.symlink(outside, link)
+        for path in ('..', '../outside_maps', outside, '/tmp', 'escape', 'escape/x', 'a\0b'):
+            res = save(path)
+            self.assertFalse(res.success, path)
+            self.assertTrue('outside ~map_dir' in res.message or 'NUL' in res.message,
+                            res.message)
+            res = load(path, True)
+            self.assertFalse(res.success, path)
+            self.assertEqual(res.n_objects, len(before))
+        self.assertEqual(os.listdir(outside), [])          # nothing written out there
+        # a corrupted map inside map_dir: refused with the reason, the map unchanged
+        broken = os.path.join(self.map_dir, 'broken')
+        os.makedirs(broken, exist_ok=True)
+        with open(os.path.join(broken, 'objects.json'), 'w') as f:
+            f.write('{"format": "semantic_mapping/world_map", "version": 1, "objects": [')
+        res = load('broken', True)
+        self.assertFalse(res.success)
+        self.assertIn('not valid JSON', res.message)
+        self.assertIn('unchanged', res.message)
+        # odd labels and huge or bad radii
+        for label in ('тумба 椅子 🪑', 'say "hi"\nnext line', "it's", 'x' * 100000):
+            res = query(Point(0, 0, 0), 1e300, label, False, False)
+            self.assertTrue(res.success, res.message)
+            self.assertEqual(res.objects, [])
+        res = query(Point(0, 0, 0), float('inf'), '', False, False)
+        self.assertEqual(len(res.objects), len(before))
+        for radius in (float('nan'), -1.0, 0.0):
+            self.assertFalse(query(Point(0, 0, 0), radius, '', False, True).success)
+        res = query(Point(float('nan'), 0, 0), 1.0, '', False, False)
+        self.assertFalse(res.success)
+        self.assertIn('center', res.message)
+        # 100 000 unknown IDs (and duplicates) in one request
+        ids = list(range(10 ** 6, 10 ** 6 + 100000)) + [10 ** 6] * 10
+        t0 = time.monotonic()
+        res = remove(ids)
+        self.assertLess(time.monotonic() - t0, 30.0)
+        self.assertEqual(list(res.removed), [])
+        self.assertEqual(len(res.not_found), 100000)
+        # bad observations: wrong frame, only NaN points, NaN score, empty cloud
+        chair = [o for o in self._objects() if o.label == 'chair'][0]
+        pts = conversions.cloud_to_points(chair.cloud)
+        nan = np.full_like(pts, np.nan)
+        bad = [('odom', pts, 0.8), ('map', nan, 0.8), ('map', pts, float('nan')),
+               ('map', pts[:0], 0.8)]
+        for frame, p, score in bad:
+            msg = ObjectArray()
+            msg.header = conversions.make_header(50.0, frame)
+            msg.objects = [conversions.object_to_msg(record(p, 'chair', 56, score, 50.0))]
+            msg.objects[0].header.frame_id = frame
+            self.pub.publish(msg)
+            time.sleep(0.3)
+        time.sleep(0.5)
+        self.assertEqual(self._fingerprint(), before)
+        # the node is alive and still maps
+        msg = ObjectArray()
+        msg.header = conversions.make_header(51.0, 'map')
+        msg.objects = [conversions.object_to_msg(record(pts, 'chair', 56, 0.8, 51.0))]
+        self.pub.publish(msg)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            now = [o for o in self._objects(clouds=False) if o.id == chair.id]
+            if now and now[0].n_detections == chair.n_detections + 1:
+                break
+            time.sleep(0.1)
+        self.assertEqual(now[0].n_detections, chair.n_detections + 1)
 
 
 if __name__ == '__main__':

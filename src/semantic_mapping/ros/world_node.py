@@ -92,7 +92,8 @@ def update_from_msg(model: WorldModel, msg: ObjectArray,
             continue
         try:
             records.append(conversions.msg_to_object(m))
-        except conversions.ConversionError as exc:
+        except (conversions.ConversionError, ValueError, TypeError, KeyError,
+                OverflowError) as exc:   # a malformed cloud costs this object, not the frame
             stats.count('bad_objects')
             problems.append('object %d (%r) skipped: %s' % (i, m.label, exc))
     stamp = conversions.stamp_to_sec(msg.header.stamp)
