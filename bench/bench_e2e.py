@@ -146,16 +146,19 @@ def offline(bag: str, label: str, records: List[Dict[str, Any]], **det: Any) -> 
     for stage, seconds in res.stage_seconds.items():
         records.append(record('offline %s: stage %s' % (label, stage), 'ms/frame',
                               [1e3 * seconds / n], **params))
+        records.append(record('offline %s: stage %s (thread CPU)' % (label, stage), 'ms/frame',
+                              [1e3 * res.stage_cpu_seconds.get(stage, 0.0) / n], **params))
     if dcfg.backend == 'onnx':
         run = float(sum(mapper.detection_stats._samples.get('inference', ())))  # noqa: SLF001
         outside = max(res.seconds - run, 1e-9)
         records.append(record('offline %s: frames/s outside session.run' % label, 'frames/s',
                               [res.frames / outside], session_run_s=round(run, 2), **params))
     log('%s: %d frames in %.1f s (%.1f frames/s, %.1f per CPU second), %.2f objects/frame; '
-        'stages ms/frame: %s' % (label, res.frames, res.seconds, fps, res.frames / max(cpu, 1e-9),
-                                 params['objects_per_frame'],
-                                 ', '.join('%s %.1f' % (k, 1e3 * v / n)
-                                           for k, v in res.stage_seconds.items())))
+        'stages ms/frame wall (CPU): %s' % (
+            label, res.frames, res.seconds, fps, res.frames / max(cpu, 1e-9),
+            params['objects_per_frame'],
+            ', '.join('%s %.1f (%.1f)' % (k, 1e3 * v / n, 1e3 * res.stage_cpu_seconds.get(k, 0) / n)
+                      for k, v in res.stage_seconds.items())))
 
 
 # ------------------------------------------------------------------------------------- live

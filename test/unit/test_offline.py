@@ -52,6 +52,10 @@ def test_maps_the_scene_objects_deterministically(sim_bag, tmp_path):
         assert any(s.label == o.label and inside(o.centroid, s.box, 0.1) for s in scene.objects), \
             (o.label, o.centroid)
     assert set(res.stage_seconds) >= {'read', 'detection', 'mapping', 'world'}
+    assert set(res.stage_cpu_seconds) == set(res.stage_seconds)
+    assert all(0.0 <= res.stage_cpu_seconds[k] <= res.stage_seconds[k] + 0.05
+               for k in res.stage_seconds)
+    assert res.stage_cpu_seconds['mapping'] > 0.0
     assert 'frames' in m.timing_summary(res)
     mapper().run(bag, str(tmp_path / 'b'), progress=False)
     with open(str(tmp_path / 'a' / 'objects.json')) as fa, \

@@ -60,6 +60,7 @@ class OfflineResult:
         dropped: per reason (``bad_input``, ``no_transform``, ``detection``), frames skipped.
         objects: objects in the map at the end; ``confirmed`` of them confirmed.
         seconds: wall time of the whole run; ``bag_seconds``: time the frames span.
+        stage_cpu_seconds: the same stages' CPU time of the thread that ran them (s).
         stage_seconds: total wall seconds per top-level stage (``read``, ``detection``,
             ``mapping``, ``world``, ``clean_up``).
         map_dir: where the map was saved ('' if not saved).
@@ -73,7 +74,24 @@ class OfflineResult:
     seconds: float = 0.0
     bag_seconds: float = 0.0
     stage_seconds: Dict[str, float] = dataclasses.field(default_factory=dict)
+    stage_cpu_seconds: Dict[str, float] = dataclasses.field(default_factory=dict)
     map_dir: str = ''
+
+
+class _Totals:
+    """Wall and thread-CPU seconds per stage: ``m = tot.mark()`` ... ``tot.add(stage, m)``."""
+
+    def __init__(self, stages: Sequence[str]):
+        self.wall: Dict[str, float] = collections.OrderedDict((k, 0.0) for k in stages)
+        self.cpu: Dict[str, float] = collections.OrderedDict((k, 0.0) for k in stages)
+
+    @staticmethod
+    def mark() -> Tuple[float, float]:
+        return time.perf_counter(), time.thread_time()
+
+    def add(self, stage: str, mark: Tuple[float, float]) -> None:
+        self.wall[stage] += time.perf_counter() - mark[0]
+        self.cpu[stage] += time.thread_time() - mark[1]
 
 
 class StampPairer:
@@ -204,8 +222,7 @@ class OfflineMapper:
         """
         stream = stream or sys.stderr
         res = OfflineResult()
-        tot: Dict[str, float] = collections.OrderedDict(
-            (k, 0.0) for k in ('read', 'detection', 'mapping', 'world', 'clean_up'))
+        tot = _Totals(('read', 'detection', 'mapping', 'world', 'clean_up'))
         t_start = time.perf_counter()
         kinds = self._topic_kinds()
         with rosbag.Bag(bag_path, 'r') as bag:
@@ -257,7 +274,7 @@ class OfflineMapper:
                 return not (max_frames > 0 and res.frames >= max_frames)
 
             going = True
-            t0 = time.perf_counter()
+            t0 = tot.mark()
             for topic, raw, t_bag in bag.read_messages(topics=list(types), raw=True):
                 now = t_bag.to_sec()
                 if topic in tf_static:
@@ -270,17 +287,17 @@ class OfflineMapper:
                     pairer.add(kind, msg)
                     for color, parts in pairer.ready():
                         waiting.append((received.pop(id(color)), color, parts))
-                tot['read'] += time.perf_counter() - t0
+                tot.add('read', t0)
                 while going and waiting and waiting[0][0] + self.tf_lookahead <= now:
                     _, color, parts = waiting.popleft()
                     going = handle(color, parts)
-                t0 = time.perf_counter()
+                t0 = tot.mark()
                 if not going:
                     break
             if going:
                 for color, parts in pairer.ready(final=True):
                     waiting.append((received.pop(id(color)), color, parts))
-                tot['read'] += time.perf_counter() - t0
+                tot.add('read', t0)
                 while going and waiting:
                     _, color, parts = waiting.popleft()
                     going = handle(color, parts)
@@ -294,17 +311,18 @@ class OfflineMapper:
             res.map_dir = save_map(out_dir, objs, frame_id=self.world_cfg.frame_id,
                                    next_id=self.model.next_id)
         res.seconds = time.perf_counter() - t_start
-        res.stage_seconds = dict(tot)
+        res.stage_seconds = dict(tot.wall)
+        res.stage_cpu_seconds = dict(tot.cpu)
         return res
 
-    def _clean_up(self, tot: Dict[str, float]) -> None:
-        t0 = time.perf_counter()
+    def _clean_up(self, tot: '_Totals') -> None:
+        t0 = tot.mark()
         removed = self.model.clean_up()
         self.world_stats.count('cleaned', len(removed))
-        tot['clean_up'] += time.perf_counter() - t0
+        tot.add('clean_up', t0)
 
     def _frame(self, color, parts: Dict[str, object], res: OfflineResult,
-               tot: Dict[str, float]) -> float:
+               tot: '_Totals') -> float:
         """Detection, mapping and world for one colour frame; returns its stamp (s)."""
         res.frames += 1
         stamp = stamp_to_sec(color.header.stamp)
@@ -312,7 +330,7 @@ class OfflineMapper:
         if lacking:
             res.dropped['unpaired'] = res.dropped.get('unpaired', 0) + 1
             return stamp
-        t0 = time.perf_counter()
+        t0 = tot.mark()
         try:
             det_msg, _, _ = self.detector.process(color, parts['depth'], parts['info'],
                                                   parts.get('mask'))
@@ -320,18 +338,18 @@ class OfflineMapper:
             res.dropped['detection'] = res.dropped.get('detection', 0) + 1
             return stamp
         finally:
-            tot['detection'] += time.perf_counter() - t0
-        t0 = time.perf_counter()
+            tot.add('detection', t0)
+        t0 = tot.mark()
         try:
             out, _ = self.mapper.process(det_msg)
         except DropFrame as exc:
             res.dropped[exc.reason] = res.dropped.get(exc.reason, 0) + 1
             return stamp
         finally:
-            tot['mapping'] += time.perf_counter() - t0
-        t0 = time.perf_counter()
+            tot.add('mapping', t0)
+        t0 = tot.mark()
         self.update_world(out)
-        tot['world'] += time.perf_counter() - t0
+        tot.add('world', t0)
         res.mapped += 1
         return stamp
 
@@ -347,9 +365,11 @@ class OfflineMapper:
                                  res.bag_seconds / max(res.seconds, 1e-9), res.mapped,
                                  ', '.join('%s %d' % kv for kv in sorted(res.dropped.items()))
                                  or 'none')]
-        lines.append('%-10s %9s %9s' % ('stage', 'total s', 'ms/frame'))
+        lines.append('%-10s %9s %9s %13s' % ('stage', 'total s', 'ms/frame', 'CPU ms/frame'))
         for k, v in res.stage_seconds.items():
-            lines.append('%-10s %9.2f %9.2f' % (k, v, 1e3 * v / max(res.frames, 1)))
+            lines.append('%-10s %9.2f %9.2f %13.2f' % (k, v, 1e3 * v / max(res.frames, 1),
+                                                       1e3 * res.stage_cpu_seconds.get(k, 0.0)
+                                                       / max(res.frames, 1)))
         for name, st in (('detection', self.detection_stats), ('mapping', self.mapping_stats),
                          ('world', self.world_stats)):
             lines.append('%s: %s' % (name, st.format()))
