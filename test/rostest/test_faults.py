@@ -8,20 +8,28 @@ detection (ground-truth backend), mapping and world nodes, each in its own rosla
 - Detection and then mapping are SIGKILLed during a (looped) replay and started again: the
   world node keeps running with its map unchanged while they are down, and the map grows again
   once they are back.
+- A crash during a save: the world node, saving a 40-object map every 0.05 s, is SIGKILLed at
+  random moments and restarted; and a crash between the save's two renames (the state built
+  on disk as the kill would leave it). Every restart comes up with the whole map.
 """
 
 import os
+import random
 import shutil
 import tempfile
 import time
 import unittest
 
+import numpy as np
 import rospy
 import rostest
 
 from semantic_mapping.ros import reliability
 from semantic_mapping.ros.reliability import Pipeline, WorldClient, fused_into
-from semantic_mapping.world import read_map
+from semantic_mapping.testing import box_surface
+from semantic_mapping.types import ObjectRecord, OrientedBox
+from semantic_mapping.world import WorldConfig, WorldModel, read_map, save_map
+from semantic_mapping.world import persistence
 
 
 def _marker(path):
@@ -173,6 +181,54 @@ class FaultsTest(unittest.TestCase):
             self.assertEqual(lost, [], 'confirmed objects lost after %s came back' % node)
         self.assertEqual(self.pipe.pid('/world'), world_pid)
         self.assertEqual(self._world_log_problems(), [])
+
+    # ------------------------------------------------------------------- crash during save
+    @staticmethod
+    def _synthetic_map(path, n=40):
+        """Save a map of ``n`` separate box-shaped chairs at ``path``; returns their IDs."""
+        model = WorldModel(WorldConfig())
+        for i in range(n):
+            pts = box_surface((2.0 * (i % 8), 2.0 * (i // 8), 0.5), (0.5, 0.5, 1.0))
+            rec = ObjectRecord(label='chair', class_id=56, score=0.9, points=pts,
+                               centroid=pts.mean(axis=0).astype(np.float64),
+                               box=OrientedBox.empty(), stamp=1.0 + i)
+            model.update([rec], 1.0 + i)
+        save_map(path, model.objects(), next_id=model.next_id)
+        return sorted(o.id for o in model.objects())
+
+    def test_world_sigkill_during_saves_leaves_a_whole_map(self):
+        map_dir = os.path.join(self.tmp, 'maps_saving')
+        ids = self._synthetic_map(map_dir)
+        self.assertEqual(len(ids), 40)
+        self.pipe = Pipeline(self.ros, ['map_dir:=%s' % map_dir, 'autosave_period:=0.05'])
+        rng = random.Random(0)
+        for cycle in range(int(rospy.get_param('~save_kills', 5))):
+            self.pipe.start('/world')
+            self.pipe.wait_ready(nodes=['/world'])
+            client = WorldClient()
+            self.assertEqual(sorted(client.snapshot()), ids, 'restart %d' % cycle)
+            time.sleep(rng.uniform(0.2, 1.0))       # saving every 0.05 s: the kill hits one
+            self.pipe.sigkill('/world')
+            self.assertEqual(sorted(o.id for o in read_map(map_dir).objects), ids,
+                             'after kill %d' % (cycle + 1))
+        self.assertEqual(self._world_log_problems(), [])
+
+    def test_world_start_after_a_crash_between_the_save_renames(self):
+        # save_map swaps the new map in with rename(D, .D.old), rename(.D.saving, D): the state
+        # a kill between the two leaves is built here (the sibling names are the module's)
+        map_dir = os.path.join(self.tmp, 'maps_renames')
+        ids = self._synthetic_map(map_dir, 5)
+        tmp, old = persistence._siblings(map_dir)
+        self._synthetic_map(tmp, 5)
+        os.rename(map_dir, old)
+        self.pipe = Pipeline(self.ros, ['map_dir:=%s' % map_dir, 'autosave_period:=0.5'])
+        self.pipe.start('/world')
+        self.pipe.wait_ready(nodes=['/world'])
+        client = WorldClient()
+        self.assertEqual(sorted(client.snapshot()), ids, 'the node did not load the map')
+        time.sleep(1.5)                              # autosaves happened
+        self.assertEqual(sorted(o.id for o in read_map(map_dir).objects), ids,
+                         'the map on disk after the autosaves')
 
 
 if __name__ == '__main__':
