@@ -87,3 +87,20 @@ def test_lower_opset_gives_the_same_outputs(tmp_path, int8):
         np.testing.assert_array_equal(p, q)
     with pytest.raises(ExportError, match='too old'):
         dequantize_model(int8, str(tmp_path / 'c.onnx'), opset=11)
+
+
+def test_export_model_cli_dequantizes_and_checks(tmp_path, int8):
+    import os
+    import subprocess
+    import sys
+    tool = os.path.join(os.path.dirname(__file__), '..', '..', 'tools', 'export_model')
+    out = str(tmp_path / 'cli.onnx')
+    run = subprocess.run([sys.executable, tool, '--dequantize', int8, '--imgsz', '640', '--opset',
+                          '17', '--out', out], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         universal_newlines=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert '76 ConvInteger -> Conv' in run.stdout and 'input 640x640, 80 classes' in run.stdout
+    bad = subprocess.run([sys.executable, tool, '--dequantize', out, '--out', str(tmp_path / 'x')],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, universal_newlines=True,
+                         timeout=120)
+    assert bad.returncode == 2 and 'no ConvInteger nodes' in bad.stderr
