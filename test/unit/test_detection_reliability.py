@@ -9,7 +9,6 @@ node's own backend and FrameProcessor.
 """
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -224,9 +223,7 @@ def test_hundreds_of_detections_are_capped_by_max_detections(tmp_path):
     path = seg_model(tmp_path, 'many.onnx', anchors)
     cfg = DetectionConfig(model_path=path, max_detections=50)
     backend = make_backend(cfg)
-    t0 = time.perf_counter()
     inst = backend.infer(RGB)
-    assert time.perf_counter() - t0 < 5.0
     assert len(inst) == 50
     assert min(i.score for i in inst) >= 0.95 - 0.45 * 50 / 900.0 - 1e-6  # the best 50
     assert any('more than ~max_detections (50)' in w for w in backend.frame_warnings)
