@@ -107,6 +107,61 @@ def test_cloud_with_foreign_layout_and_nans():
     assert cv.cloud_to_points(msg, skip_nans=False).shape == (3, 3)
 
 
+def _xyz_fields(z_offset=8, datatype=PointField.FLOAT32):
+    return [PointField('x', 0, PointField.FLOAT32, 1), PointField('y', 4, PointField.FLOAT32, 1),
+            PointField('z', z_offset, datatype, 1)]
+
+
+@pytest.mark.parametrize('fields, step, fragment', [
+    (_xyz_fields(datatype=0), 12, 'datatype 0'),
+    (_xyz_fields(z_offset=10), 12, 'does not fit point_step 12'),
+    (_xyz_fields(), 0, 'does not fit point_step 0'),
+])
+def test_malformed_cloud_gives_a_conversion_error(fields, step, fragment):
+    msg = PointCloud2(height=1, width=2, fields=fields, point_step=step, row_step=step * 2,
+                      data=bytes(64))
+    with pytest.raises(cv.ConversionError, match=fragment):
+        cv.cloud_to_points(msg)
+    short = PointCloud2(height=1, width=4, fields=_xyz_fields(), point_step=12, row_step=48,
+                        data=bytes(47))
+    with pytest.raises(cv.ConversionError, match='truncated'):
+        cv.cloud_to_points(short)
+
+
+def test_organized_cloud_with_padded_rows():
+    pts = np.arange(12, dtype='<f4').reshape(2, 2, 3)
+    data = np.full((2, 36), 255, np.uint8)          # 2 rows of 2 points (16 bytes each) + 4 pad
+    for r in range(2):
+        for c in range(2):
+            data[r, c * 16:c * 16 + 12] = pts[r, c].view(np.uint8)
+    msg = PointCloud2(height=2, width=2, fields=_xyz_fields(), point_step=16, row_step=36,
+                      data=data.tobytes())
+    np.testing.assert_array_equal(cv.cloud_to_points(msg, skip_nans=False), pts.reshape(4, 3))
+    msg.row_step = 20                                 # shorter than a row
+    with pytest.raises(cv.ConversionError, match='row_step 20'):
+        cv.cloud_to_points(msg)
+
+
+def test_big_endian_cloud_takes_the_general_path():
+    pts = RNG.normal(size=(5, 3)).astype('>f4')
+    msg = PointCloud2(height=1, width=5, fields=_xyz_fields(), point_step=12, row_step=60,
+                      is_bigendian=True, data=pts.tobytes())
+    np.testing.assert_array_equal(cv.cloud_to_points(msg), pts.astype(np.float32))
+
+
+def test_stamps_ros_time_cannot_hold_are_clamped():
+    assert cv.sec_to_stamp(float('nan')).to_sec() == 0.0
+    assert cv.sec_to_stamp(-1.0).to_sec() == 0.0
+    for sec in (float('inf'), 5e9, 4294967295.9999999999):
+        t = cv.sec_to_stamp(sec)
+        assert (t.secs, t.nsecs) == (4294967295, 999999999)
+    assert cv.sec_to_stamp(1700000000.25).to_sec() == pytest.approx(1700000000.25)
+    import io
+    rec = ObjectRecord(label='cup', class_id=41, score=0.5, points=np.zeros((0, 3), np.float32),
+                       centroid=np.zeros(3), box=OrientedBox.empty(), stamp=float('inf'))
+    cv.object_to_msg(rec).serialize(io.BytesIO())       # a publishable message
+
+
 def test_transform_and_pose_roundtrip():
     R = quaternion_to_rotation(0.1, -0.3, 0.5, 0.8)
     T = np.eye(4)

@@ -52,10 +52,16 @@ def stamp_to_sec(stamp) -> float:
 
 
 def sec_to_stamp(sec: float) -> rospy.Time:
-    """A rospy.Time from seconds (negative or NaN gives time zero)."""
+    """A rospy.Time from seconds (negative or NaN gives time zero; +inf and anything past what
+    uint32 seconds hold give the latest representable time)."""
     if not sec > 0.0:
         return rospy.Time(0)
-    return rospy.Time.from_sec(sec)
+    if not sec < 4294967296.0:
+        return rospy.Time(4294967295, 999999999)
+    t = rospy.Time.from_sec(sec)
+    if t.secs > 4294967295:         # rounding of the nanoseconds up to the next second
+        return rospy.Time(4294967295, 999999999)
+    return t
 
 
 def make_header(stamp_sec: float, frame_id: str, seq: int = 0) -> Header:
@@ -262,8 +268,15 @@ def points_to_cloud(points: np.ndarray, header: Header,
 
 
 def cloud_to_points(msg: PointCloud2, skip_nans: bool = True) -> np.ndarray:
-    """The x, y, z of a PointCloud2 as (N, 3) float32 (any field layout, organized or not)."""
-    n = int(msg.width) * int(msg.height)
+    """The x, y, z of a PointCloud2 as (N, 3) float32 (any field layout, organized or not, rows
+    padded to ``row_step`` or not).
+
+    Raises:
+        ConversionError: no x/y/z field, a field type outside PointField's 1..8, a field that does
+            not fit ``point_step``, ``row_step`` shorter than a row, or truncated data.
+    """
+    width, height = int(msg.width), int(msg.height)
+    n = width * height
     if n == 0:
         return np.zeros((0, 3), dtype=np.float32)
     by_name = {f.name: f for f in msg.fields}
@@ -271,17 +284,47 @@ def cloud_to_points(msg: PointCloud2, skip_nans: bool = True) -> np.ndarray:
     if missing:
         raise ConversionError('point cloud has no %s field(s); fields: %s'
                               % (', '.join(missing), ', '.join(by_name)))
+    step = int(msg.point_step)
     endian = '>' if msg.is_bigendian else '<'
-    dtype = np.dtype({'names': list('xyz'),
-                      'formats': [endian + _PF_DTYPES[by_name[c].datatype] for c in 'xyz'],
-                      'offsets': [by_name[c].offset for c in 'xyz'],
-                      'itemsize': int(msg.point_step)})
-    if len(msg.data) < n * msg.point_step:
+    formats = []
+    for c in 'xyz':
+        f = by_name[c]
+        code = _PF_DTYPES.get(f.datatype)
+        if code is None:
+            raise ConversionError('point cloud field %s has datatype %d; PointField types are 1..8'
+                                  % (c, f.datatype))
+        if f.offset + np.dtype(code).itemsize > step:
+            raise ConversionError('point cloud field %s at offset %d (%d bytes) does not fit '
+                                  'point_step %d' % (c, f.offset, np.dtype(code).itemsize, step))
+        formats.append(endian + code)
+    row = width * step
+    row_step = int(msg.row_step) if height > 1 else row
+    if row_step < row:
+        raise ConversionError('point cloud row_step %d is shorter than width %d x point_step %d'
+                              % (row_step, width, step))
+    data = msg.data
+    if isinstance(data, (list, tuple)):
+        data = bytes(bytearray(data))
+    need = row_step * (height - 1) + row
+    if len(data) < need:
         raise ConversionError('point cloud data is truncated: %d bytes for %d points of %d bytes'
-                              % (len(msg.data), n, msg.point_step))
-    rec = np.frombuffer(msg.data, dtype=dtype, count=n)
-    pts = np.empty((n, 3), dtype=np.float32)
-    pts[:, 0], pts[:, 1], pts[:, 2] = rec['x'], rec['y'], rec['z']
+                              '%s' % (len(data), n, step, ' in rows of %d' % row_step
+                                      if row_step != row else ''))
+    offsets = [by_name[c].offset for c in 'xyz']
+    if row_step != row:             # padded rows: take each row's points, then one flat array
+        rows = np.frombuffer(data, dtype=np.uint8, count=row_step * (height - 1) + row)
+        rows = np.lib.stride_tricks.as_strided(rows, (height, row), (row_step, 1))
+        data = np.ascontiguousarray(rows).tobytes()
+    if formats == ['<f4'] * 3 and offsets == [0, 4, 8] and step % 4 == 0 and _LITTLE:
+        # the usual layout (float32 x, y, z first): one strided copy
+        flat = np.frombuffer(data, dtype=np.float32, count=n * step // 4).reshape(n, step // 4)
+        pts = np.array(flat[:, :3], dtype=np.float32)
+    else:
+        dtype = np.dtype({'names': list('xyz'), 'formats': formats, 'offsets': offsets,
+                          'itemsize': step})
+        rec = np.frombuffer(data, dtype=dtype, count=n)
+        pts = np.empty((n, 3), dtype=np.float32)
+        pts[:, 0], pts[:, 1], pts[:, 2] = rec['x'], rec['y'], rec['z']
     if skip_nans:
         pts = pts[np.isfinite(pts).all(axis=1)]
     return pts
