@@ -226,7 +226,7 @@ def test_hundreds_of_detections_are_capped_by_max_detections(tmp_path):
     inst = backend.infer(RGB)
     assert len(inst) == 50
     assert min(i.score for i in inst) >= 0.95 - 0.45 * 50 / 900.0 - 1e-6  # the best 50
-    assert any('more than ~max_detections (50)' in w for w in backend.frame_warnings)
+    assert any('reached ~max_detections (50)' in w for w in backend.frame_warnings)
 
 
 def test_full_frame_mask_covers_the_image_content(tmp_path):

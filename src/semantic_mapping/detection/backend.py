@@ -89,9 +89,10 @@ class OnnxBackend(Backend):
                             're-export the model (tools/export_model) or check an fp16/TensorRT '
                             'conversion' % decoded.nonfinite)
         if decoded.capped:
-            warnings.append('more than ~max_detections (%d) instances in this frame after NMS; '
-                            'kept the %d highest-scoring (raise ~max_detections or '
-                            '~conf_threshold)' % (cfg.max_detections, cfg.max_detections))
+            warnings.append('this frame reached ~max_detections (%d) with more candidates left; '
+                            'kept the %d highest-scoring (raise ~max_detections, or '
+                            '~conf_threshold to drop weak ones)'
+                            % (cfg.max_detections, cfg.max_detections))
         self.frame_warnings = warnings
         if self.stats is not None:
             if decoded.nonfinite:

@@ -118,7 +118,7 @@ class Decoded:
             box values, plus non-finite mask prototype values (read as 0); a damaged model or
             an fp16 overflow, 0 for a healthy model.
         degenerate: detections dropped after NMS because their box has no area inside the image.
-        capped: NMS stopped at ``max_det`` with candidates left (more objects than allowed).
+        capped: NMS stopped at ``max_det`` with candidates left unexamined.
     """
 
     xyxy: np.ndarray
