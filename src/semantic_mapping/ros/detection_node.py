@@ -119,8 +119,10 @@ class FrameProcessor:
                                       'ids' % (self.topics['instance_mask'], mask.encoding))
             inst_mask = self._read('instance_mask', image_to_numpy, mask)
             if inst_mask.shape != (h, w):
-                raise ConversionError('instance mask is %dx%d but the colour image is %dx%d'
-                                      % (inst_mask.shape[1], inst_mask.shape[0], w, h))
+                raise ConversionError('%s: instance mask is %dx%d but the colour image is %dx%d; '
+                                      'publish the instance mask rendered with the colour camera'
+                                      % (self.topics['instance_mask'], inst_mask.shape[1],
+                                         inst_mask.shape[0], w, h))
         if not rgb.flags.c_contiguous:
             rgb = np.ascontiguousarray(rgb)
         return rgb, inst_mask
