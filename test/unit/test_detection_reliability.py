@@ -321,6 +321,9 @@ def broken(what):
     elif what == 'depth_size':
         depth = numpy_to_image(np.zeros((240, 320), np.uint16), '16UC1', color.header)
         match = r'depth image is 320x240 but the colour image is 640x480; publish depth registered'
+    elif what == 'mask_size':
+        mask = numpy_to_image(inst_image(240, 320), '32SC1', color.header)
+        match = r'~instance_mask: instance mask is 320x240 but the colour image is 640x480; publish'
     elif what == 'mask_missing':
         mask = None
         match = r'the backend needs ~instance_mask but none arrived'
@@ -332,7 +335,7 @@ def broken(what):
 
 @pytest.mark.parametrize('what', ['encoding', 'depth_encoding', 'step', 'truncated', 'zero_size',
                                   'camera_info_zeros', 'camera_info_missing_K', 'depth_size',
-                                  'mask_missing', 'mask_encoding'])
+                                  'mask_size', 'mask_missing', 'mask_encoding'])
 def test_bad_message_is_a_clear_error_and_the_next_frame_works(gt, what):
     proc, _ = gt
     proc.process(*gt_msgs(stamp=1.0))
