@@ -240,7 +240,8 @@ def node_cpu(launch_pid: int) -> Dict[str, float]:
 
 
 def wait_cpu(p: subprocess.Popen, timeout: float) -> float:
-    """Wait for ``p`` to end; returns the CPU seconds it used (sampled until it exits)."""
+    """Wait for ``p`` to end; returns the CPU seconds it and its children used (sampled every
+    0.2 s until it exits, so the last fraction of a second may be missing)."""
     import psutil
     deadline = time.monotonic() + timeout
     used = 0.0
@@ -253,8 +254,9 @@ def wait_cpu(p: subprocess.Popen, timeout: float) -> float:
             raise TimeoutError('rosbag play still running after %.0f s' % timeout)
         if proc is not None:      # the rosbag script runs the C++ player as its child
             try:
-                used = sum(t.user + t.system for t in
-                           [proc.cpu_times()] + [c.cpu_times() for c in proc.children(True)])
+                t = proc.cpu_times()
+                used = t.user + t.system + t.children_user + t.children_system + sum(
+                    c.user + c.system for c in (k.cpu_times() for k in proc.children(True)))
             except psutil.Error:
                 pass
         time.sleep(0.2)
