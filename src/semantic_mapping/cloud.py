@@ -22,6 +22,7 @@ launch files set ``OMP_NUM_THREADS=1`` for that reason. The cKDTree queries are 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Dict, Optional, Tuple
 
 import numpy as np
@@ -182,7 +183,7 @@ def statistical_outlier_removal(points: np.ndarray, nb_neighbors: int,
     if nb_neighbors <= 0 or n < 3:
         return pts
     _, d, _ = _knn(pts, int(min(nb_neighbors, n - 1)))
-    return pts[_sor_mask(d.mean(axis=1), std_ratio)]
+    return pts[_sor_mask(d.sum(axis=1) / d.shape[1], std_ratio)]
 
 
 def radius_outlier_removal(points: np.ndarray, nb_points: int, radius: float) -> np.ndarray:
@@ -210,9 +211,9 @@ def clean_cloud(points: np.ndarray, cfg: CloudFilterConfig) -> Tuple[np.ndarray,
 
     The same result as :func:`voxel_downsample`, :func:`statistical_outlier_removal` and
     :func:`radius_outlier_removal` in turn (Open3D's definitions), with one k-nearest-neighbour
-    query (scipy cKDTree) of the voxelized cloud serving both outlier filters (the radius counts of the SOR inliers are
-    taken from the same neighbour lists; only a point whose whole list lies inside the radius
-    and that would be dropped gets an exact ball query).
+    query (scipy cKDTree) of the voxelized cloud serving both outlier filters (the radius
+    counts of the SOR inliers are taken from the same neighbour lists; only a point whose
+    whole list lies inside the radius and that would be dropped gets an exact ball query).
     Stages stop early once fewer than ``cfg.min_points`` points are left; the caller drops
     such an object (``points.shape[0] < cfg.min_points``).
 
@@ -242,7 +243,7 @@ def clean_cloud(points: np.ndarray, cfg: CloudFilterConfig) -> Tuple[np.ndarray,
         k_sor = int(min(cfg.sor_nb_neighbors, n - 1))
         k = int(min(n, max(k_sor, cfg.ror_nb_points + 1))) if do_ror else k_sor
         tree, d, i = _knn(p64, k)
-        keep = _sor_mask(d[:, :k_sor].mean(axis=1), cfg.sor_std_ratio)
+        keep = _sor_mask(d[:, :k_sor].sum(axis=1) / k_sor, cfg.sor_std_ratio)
         n = int(np.count_nonzero(keep))
     counts['sor'] = n
     if n >= cfg.min_points and do_ror and n > 0:
@@ -258,11 +259,34 @@ def clean_cloud(points: np.ndarray, cfg: CloudFilterConfig) -> Tuple[np.ndarray,
     return (p64[keep] if keep is not None else p64).astype(np.float32), counts
 
 
+def _det3(m) -> float:
+    """Determinant of a 3x3 nested sequence (plain floats: no numpy call overhead)."""
+    return (m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
+
+
 def _right_handed(R: np.ndarray) -> np.ndarray:
     R = np.array(R, dtype=np.float64)
-    if np.linalg.det(R) < 0.0:
+    if _det3(R.tolist()) < 0.0:
         R[:, 2] = -R[:, 2]
     return R
+
+
+def _sym3_eigenvalues(c) -> Tuple[float, float, float]:
+    """Eigenvalues (ascending) of a symmetric 3x3 nested sequence, closed form (Smith 1961)."""
+    q = (c[0][0] + c[1][1] + c[2][2]) / 3.0
+    p1 = c[0][1] ** 2 + c[0][2] ** 2 + c[1][2] ** 2
+    p2 = (c[0][0] - q) ** 2 + (c[1][1] - q) ** 2 + (c[2][2] - q) ** 2 + 2.0 * p1
+    p = math.sqrt(p2 / 6.0)
+    if not p > 0.0:
+        return q, q, q
+    b = [[(c[i][j] - (q if i == j else 0.0)) / p for j in range(3)] for i in range(3)]
+    r = min(1.0, max(-1.0, _det3(b) / 2.0))
+    phi = math.acos(r) / 3.0
+    hi = q + 2.0 * p * math.cos(phi)
+    lo = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return lo, 3.0 * q - hi - lo, hi
 
 
 def pca_box(points: np.ndarray, min_extent: float = 0.005) -> OrientedBox:
@@ -298,11 +322,13 @@ def _is_degenerate(pts: np.ndarray, rel_tol: float = 1e-6) -> bool:
     """True when the points do not span 3D (fewer than 4, collinear or coplanar): the smallest
     singular value of the centred cloud at most ``rel_tol`` times the largest (from the 3x3
     scatter matrix, whose eigenvalues are the squared singular values)."""
-    if pts.shape[0] < 4:
+    n = pts.shape[0]
+    if n < 4:
         return True
-    centered = pts.astype(np.float64) - pts.mean(axis=0, dtype=np.float64)
-    ev = np.linalg.eigvalsh(centered.T @ centered)
-    return not ev[2] > 0.0 or ev[0] <= (rel_tol ** 2) * ev[2]
+    p64 = pts.astype(np.float64)
+    centered = p64 - p64.sum(axis=0) / n
+    lo, _, hi = _sym3_eigenvalues((centered.T @ centered).tolist())
+    return not hi > 0.0 or lo <= (rel_tol ** 2) * hi
 
 
 def oriented_box(points: np.ndarray, min_extent: float = 0.005) -> OrientedBox:

@@ -146,8 +146,9 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
         return InstanceResult(None, counts, 'too_few_points')
     with stats.time('box'):
         box = _box(pts, cfg.box)
+    centroid = pts.sum(axis=0, dtype=np.float64) / pts.shape[0]
     obj = ObjectRecord(label=inst.label, class_id=int(inst.class_id), score=float(inst.score),
-                       points=pts, centroid=pts.mean(axis=0, dtype=np.float64), box=box,
+                       points=pts, centroid=centroid, box=box,
                        frame_id=cfg.world_frame, stamp=stamp, track_id=int(inst.track_id), id=0,
                        first_seen=stamp, last_seen=stamp, n_detections=1)
     return InstanceResult(obj, counts)
