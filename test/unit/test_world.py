@@ -202,21 +202,27 @@ def test_kdtree_follows_merges_and_removals(world):
     assert a2.inserted == [2]                      # IDs are not reused
 
 
-def test_kdtree_updated_in_place_equals_a_full_rebuild():
+def test_kdtree_updated_in_place_finds_what_a_full_rebuild_finds():
     world = WorldModel(WorldConfig())
     rng = np.random.default_rng(3)
-    for k in range(8):      # inserts, merges and a removal, checked after each frame
-        clouds = [box_surface([1.5 * i, 0.0, 0.4], seed=k) for i in rng.choice(6, 3, False)]
-        frame = [obs(c[rng.random(len(c)) < 0.8]) for c in clouds]
-        world.update(frame, stamp=float(k))
-        if k == 4:
+    probes = rng.uniform(-1.0, 10.0, (200, 3)) * [1, 0.2, 0.1]
+    for k in range(40):     # inserts, merges (centroids move) and removals
+        clouds = [box_surface([1.5 * i, 0.3 * (k % 3), 0.4], seed=k)
+                  for i in rng.choice(7, 3, replace=False)]
+        world.update([obs(c[rng.random(len(c)) < 0.8]) for c in clouds], stamp=float(k))
+        if k in (12, 30):
             world.remove([world.ids()[0]])
-        data, ids = world._tree.data.copy(), world._tree_ids.copy()
-        world._rebuild_tree()
-        np.testing.assert_array_equal(world._tree.data, data)
+        ids = np.array(world.ids())
+        cent = np.stack([world.get(int(i)).centroid for i in ids])
         np.testing.assert_array_equal(world._tree_ids, ids)
-        np.testing.assert_array_equal(
-            data, np.stack([world.get(int(i)).centroid for i in ids]))
+        np.testing.assert_array_equal(world._cent, cent)
+        for p in probes[k * 5:(k + 1) * 5]:
+            for r in (0.5, 1.0, 3.0):
+                got, d = world._near(p, r)
+                dist = np.linalg.norm(cent - p, axis=1)
+                np.testing.assert_array_equal(got, ids[dist <= r])
+                np.testing.assert_allclose(d, dist[dist <= r])
+    assert world._tree_n < len(world)   # the last frames were answered without a rebuild
 
 
 def test_rejected_observations(world):

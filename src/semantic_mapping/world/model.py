@@ -289,9 +289,13 @@ class WorldModel:
         self._next_id = 1
         self._clock = 0.0
         self._dynamic = set(self.cfg.dynamic_labels)
+        # centroid rows in map order, their IDs, and a KD-tree over the first _tree_n rows as
+        # they were when it was built (see _refresh_tree)
         self._tree: Optional[cKDTree] = None
         self._tree_ids = np.zeros(0, dtype=np.int64)
         self._tree_rows: Dict[int, int] = {}
+        self._cent = np.zeros((0, 3))
+        self._tree_n, self._tree_shift = 0, 0.0
 
     # ------------------------------------------------------------------------------ basics
     def __len__(self) -> int:
@@ -318,46 +322,60 @@ class WorldModel:
 
     def _rebuild_tree(self) -> None:
         """KD-tree over every centroid, in map order (``_tree_ids[i]`` is row i)."""
-        if not self._objects:
-            self._tree, self._tree_ids = None, np.zeros(0, dtype=np.int64)
-            self._tree_rows = {}
-            return
         n = len(self._objects)
         self._tree_ids = np.fromiter(self._objects.keys(), dtype=np.int64, count=n)
         self._tree_rows = {oid: i for i, oid in enumerate(self._objects)}
-        self._tree = cKDTree(np.fromiter(
-            (x for o in self._objects.values() for x in o.centroid), dtype=np.float64,
-            count=3 * n).reshape(n, 3))
+        self._cent = np.fromiter((x for o in self._objects.values() for x in o.centroid),
+                                 dtype=np.float64, count=3 * n).reshape(n, 3)
+        self._tree = cKDTree(self._cent.copy()) if n else None
+        self._tree_n, self._tree_shift = n, 0.0
 
     def _refresh_tree(self, changed: Iterable[int], inserted: Sequence[int]) -> None:
-        """The KD-tree after objects ``changed`` moved and ``inserted`` (appended to the map, in
-        that order) arrived, nothing removed: the same tree as :meth:`_rebuild_tree` gives,
-        without collecting every centroid again."""
-        if self._tree is None or len(self._tree_rows) + len(inserted) != len(self._objects):
+        """Objects ``changed`` moved and ``inserted`` (appended to the map, in that order)
+        arrived, nothing removed. The rows (``_cent``, ``_tree_ids``) follow at once; the
+        KD-tree keeps the centroids it was built on and is rebuilt only when many rows are
+        new or one moved far: :meth:`_near` widens its query by the largest move
+        (``_tree_shift``), checks the rows added since the build directly and filters on the
+        current centroids, so it finds exactly what a tree of the current centroids would."""
+        if len(self._tree_rows) + len(inserted) != len(self._objects):
             self._rebuild_tree()
             return
-        data = self._tree.data
         if inserted:
-            data = np.concatenate([data, np.stack([self._objects[i].centroid for i in inserted])])
             base = len(self._tree_rows)
             for k, oid in enumerate(inserted):
                 self._tree_rows[oid] = base + k
             self._tree_ids = np.concatenate([self._tree_ids, np.asarray(inserted, np.int64)])
-        else:
-            data = data.copy()
-        for oid in changed:
-            data[self._tree_rows[oid]] = self._objects[oid].centroid
-        self._tree = cKDTree(data)
+            self._cent = np.concatenate(
+                [self._cent, np.stack([self._objects[i].centroid for i in inserted])])
+        rows = [self._tree_rows[oid] for oid in changed]
+        if rows:
+            rows_a = np.asarray(rows, dtype=np.int64)
+            self._cent[rows_a] = np.stack([self._objects[oid].centroid for oid in changed])
+            old = rows_a[rows_a < self._tree_n]
+            if old.size:
+                moved = np.linalg.norm(self._cent[old] - self._tree.data[old], axis=1)
+                self._tree_shift = max(self._tree_shift, float(moved.max()))
+        if self._tree is None or len(self._tree_ids) - self._tree_n > 64 \
+                or self._tree_shift > 0.25 * self.cfg.search_radius:
+            self._tree = cKDTree(self._cent.copy()) if len(self._tree_ids) else None
+            self._tree_n, self._tree_shift = len(self._tree_ids), 0.0
 
     def _near(self, centroid: np.ndarray, radius: float) -> Tuple[np.ndarray, np.ndarray]:
-        """IDs and distances of objects with a centroid within ``radius`` (tree order)."""
-        if self._tree is None:
+        """IDs and distances of objects with a centroid within ``radius`` (map order)."""
+        if self._tree is None and not len(self._tree_ids):
             return np.zeros(0, np.int64), np.zeros(0)
-        idx = np.asarray(self._tree.query_ball_point(centroid, radius), dtype=np.int64)
+        idx = np.zeros(0, np.int64)
+        if self._tree is not None:
+            idx = np.asarray(self._tree.query_ball_point(centroid, radius + self._tree_shift),
+                             dtype=np.int64)
+        if len(self._tree_ids) > self._tree_n:
+            idx = np.concatenate([idx, np.arange(self._tree_n, len(self._tree_ids))])
+        idx.sort()    # map order, whatever the tree's traversal order
         if idx.size == 0:
             return np.zeros(0, np.int64), np.zeros(0)
-        d = np.linalg.norm(self._tree.data[idx] - centroid, axis=1)
-        return self._tree_ids[idx], d
+        d = np.linalg.norm(self._cent[idx] - centroid, axis=1)
+        keep = d <= radius
+        return self._tree_ids[idx[keep]], d[keep]
 
     # ------------------------------------------------------------------------------ update
     def _prepare(self, observations: Sequence[ObjectRecord], stamp: Optional[float],
@@ -742,11 +760,11 @@ class WorldModel:
         if math.isnan(r) or r <= 0.0:
             raise ValueError('query radius must be a positive number of metres, got %r' % radius)
         with self._lock:
-            if self._tree is None:
+            if not len(self._tree_ids):
                 return []
             if math.isinf(r):
                 ids = self._tree_ids
-                d = np.linalg.norm(self._tree.data - c, axis=1)
+                d = np.linalg.norm(self._cent - c, axis=1)
             else:
                 ids, d = self._near(c, r)
             order = np.argsort(d, kind='stable')
