@@ -475,3 +475,20 @@ def test_cap_keeps_the_highest_scores_and_puts_nan_last():
     assert [(i.box[0], round(i.score, 2)) for i in out] == [(20, 0.9), (30, 0.8), (40, 0.95)]
     assert p.warnings == ['5 instances in this frame, more than ~max_detections (3); kept the 3 '
                           'highest-scoring']
+
+
+def test_time_going_back_restarts_tracks_and_duplicates_are_flagged(gt):
+    proc, _ = gt
+    first = [proc.process(*gt_msgs(stamp=10.0 + i / 30.0))[2] for i in range(3)]
+    old_ids = {t.track_id for t in first[-1]}
+    assert len(old_ids) == 2 and proc.warnings == []
+    proc.process(*gt_msgs(stamp=10.0 + 2 / 30.0))  # the same stamp again
+    assert any('two frames with the same stamp' in w for w in proc.warnings), proc.warnings
+    looped = proc.process(*gt_msgs(stamp=10.0))[2]  # the bag starts over
+    assert any('went back in time by 0.067 s' in w and 'tracks restarted' in w
+               for w in proc.warnings), proc.warnings
+    assert looped == []
+    again = proc.process(*gt_msgs(stamp=10.0 + 1 / 30.0))[2]
+    assert len(again) == 2 and not old_ids & {t.track_id for t in again}
+    counters = proc.stats.counters()
+    assert counters['time_jumps_back'] == 1 and counters['duplicate_stamps'] == 1

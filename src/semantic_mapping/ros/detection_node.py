@@ -18,7 +18,9 @@ timings (``convert``, ``preprocess``, ``inference``, ``postprocess``, ``tracking
 frames. Bad input (unsupported encoding, wrong ``step``, truncated data, depth not the colour
 image's size, bad camera_info) is reported with a throttled error naming the topic, and the frame
 is skipped (``bad_frames``); the next good frame is processed as usual. Frames that go through
-but with a problem are warned about, throttled: an image size change (tracks restart), NaN or
+but with a problem are warned about, throttled: an image size change or a stamp going back in
+time (tracks restart; ``size_changes``, ``time_jumps_back``), a repeated stamp
+(``duplicate_stamps``, still processed), NaN or
 infinite network outputs (dropped, ``nonfinite_outputs``), more instances than
 ``~max_detections`` (``capped_frames``). Throttling is per kind of message, so one recurring
 problem does not hide another.
@@ -42,7 +44,7 @@ from semantic_mapping.detection.draw import annotate
 from semantic_mapping.detection.pipeline import DetectionPipeline
 from semantic_mapping.msg import DetectionArray
 from semantic_mapping.ros.conversions import (ConversionError, image_to_depth, image_to_numpy,
-                                              image_to_rgb, instance_to_msg,
+                                              image_to_rgb, instance_to_msg, stamp_to_sec,
                                               intrinsics_from_camera_info, numpy_to_image)
 from semantic_mapping.ros.diagnostics import StatsPublisher
 from semantic_mapping.timing import StageStats
@@ -59,16 +61,17 @@ class FrameProcessor:
     """Messages of one frame -> DetectionArray (no publishers; usable without a master).
 
     Raises :class:`ConversionError` with what is wrong (and on which topic) and what to do on
-    bad input; the next good frame is processed normally. When the colour image size changes
-    the tracks are restarted (their boxes belong to the old size; IDs keep counting up).
+    bad input; the next good frame is processed normally. When the colour image size changes or
+    its stamp goes back in time (a bag loop), the tracks are restarted (IDs keep counting up).
 
     Args:
         topics: role (``color``, ``depth``, ``camera_info``, ``instance_mask``) -> topic name used
             in error messages (default: the private names).
 
     Attributes:
-        warnings: problems with the last frame that did not stop it (size change, network output
-            with NaN, more instances than ``max_detections``); the node logs them, throttled.
+        warnings: problems with the last frame that did not stop it (size change, time going
+            back, a repeated stamp, network output with NaN, more instances than
+            ``max_detections``); the node logs them, throttled.
     """
 
     def __init__(self, backend: Backend, cfg: DetectionConfig, stats: StageStats,
@@ -79,6 +82,7 @@ class FrameProcessor:
         self.needs_instance_mask = bool(backend.needs_instance_mask)
         self.topics = dict(TOPICS, **(topics or {}))
         self.size: Optional[Tuple[int, int]] = None
+        self.stamp: Optional[float] = None  # of the last frame processed, s
         self.warnings: List[str] = []
 
     def _read(self, role: str, fn: Callable[[Image], np.ndarray], msg: Image) -> np.ndarray:
@@ -141,6 +145,19 @@ class FrameProcessor:
                                  '(one camera stream per node)' % ((self.topics['color'],)
                                                                   + self.size + size))
         self.size = size
+        stamp = stamp_to_sec(color.header.stamp)
+        if self.stamp is not None and stamp < self.stamp:
+            self.pipeline.tracker.reset()
+            self.stats.count('time_jumps_back')
+            self.warnings.append('%s: image stamp went back in time by %.3f s (a bag loop or a '
+                                 'restarted recording?); tracks restarted'
+                                 % (self.topics['color'], self.stamp - stamp))
+        elif self.stamp is not None and stamp == self.stamp:
+            self.stats.count('duplicate_stamps')
+            self.warnings.append('%s: two frames with the same stamp %.3f s; processed both (is '
+                                 'the camera or bag publishing a frame twice?)'
+                                 % (self.topics['color'], stamp))
+        self.stamp = stamp
         tracked = self.pipeline.process(rgb, inst_mask)
         self.warnings.extend(self.pipeline.warnings)
         with self.stats.time('message'):
