@@ -371,20 +371,23 @@ def test_concurrent_readers_and_removers_while_frames_stream():
                threading.Thread(target=remover)]
     for t in threads:
         t.start()
-    inserted = set()
+    inserted, fused = set(), set()
     try:
         for frame in range(40):
             centres = rng.uniform(0, 4, (3, 3)) * [1, 1, 0] + [0, 0, 0.4]
             r = w.update([obs(base + c.astype(np.float32)) for c in centres], stamp=float(frame))
             inserted.update(r.inserted)
+            fused.update(r.fused)   # a view that bridges two objects fuses them (timing-dependent:
+            #                         which objects exist depends on the remover)
     finally:
         stop.set()
         for t in threads:
             t.join(10)
     assert not errors, errors
     assert len(removed) == len(set(removed))
-    assert set(w.ids()) == inserted - set(removed)
-    assert len(w) == len(inserted) - len(removed)
+    assert not (fused & set(removed))
+    assert set(w.ids()) == inserted - set(removed) - fused
+    assert len(w) == len(inserted) - len(removed) - len(fused)
 
 
 def test_cleaning_keeps_input_order():
