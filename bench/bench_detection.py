@@ -21,8 +21,9 @@ shared machine hit both alike; "outside session.run" is per call (the call's tim
 ``session.run``). Per-stage medians come from the node's own StageStats.
 
 Ground-truth backend: the simulator's ``lab`` scene at 640x480, instance images of frames along
-its path: ``GroundTruthBackend.infer`` alone and the whole callback (32SC1 instance image in,
-DetectionArray out), wall and thread CPU time.
+its path, as rendered (~12 instances) and with only the 3 largest instances of each frame:
+``GroundTruthBackend.infer`` alone and the whole callback (32SC1 instance image in,
+DetectionArray out, ByteTrack included), wall and thread CPU time.
 
 ``BENCH_REPEAT`` (default 30) iterations per model, fewer (at least 10) when a model has used
 ``BENCH_BUDGET_S`` (default 35 s); about 30 s on a quiet 2-core machine, 2 minutes at load 8.
@@ -161,43 +162,54 @@ def bench_model(label: str, path: str, source: str, rgb: np.ndarray, msgs) -> Li
     return records
 
 
+def largest(instance: np.ndarray, k: int) -> np.ndarray:
+    """The instance image with only its ``k`` largest instances (the rest background)."""
+    values, counts = np.unique(instance[instance > 0], return_counts=True)
+    keep = values[np.argsort(-counts, kind='stable')[:k]]
+    return np.where(np.isin(instance, keep), instance, 0).astype(np.int32)
+
+
 def bench_ground_truth() -> List[Dict]:
-    """GroundTruthBackend.infer and the whole callback on simulator lab frames."""
+    """GroundTruthBackend.infer and the whole callback on simulator lab frames, as rendered
+    (all visible instances) and with only the 3 largest instances of each frame."""
     from semantic_mapping.sim.simulator import SimConfig, Simulator
     sim = Simulator(SimConfig(scene='lab', noise='none'))
     frames = [sim.frame(i) for i in range(0, 1200, 60)]
-    intr = sim.intrinsics
-    n_obj = float(np.mean([len(np.unique(f.instance)) - 1 for f in frames]))
     header = make_header(1.0, 'camera_color_optical_frame')
-    msgs = [(numpy_to_image(f.rgb, 'rgb8', header),
-             numpy_to_image(f.depth, '16UC1' if f.depth.dtype == np.uint16 else '32FC1', header),
-             camera_info_from_intrinsics(intr, header),
-             numpy_to_image(f.instance.astype(np.int32), '32SC1', header)) for f in frames]
-    backend = GroundTruthBackend()
-    proc = FrameProcessor(GroundTruthBackend(), DetectionConfig(backend='ground_truth'),
-                          StageStats())
-    infer_ms, infer_cpu, whole_ms, whole_cpu = [], [], [], []
-    for rep in range(4):
-        for f, m in zip(frames, msgs):
-            c0, t0 = time.thread_time(), time.perf_counter()
-            backend.infer(f.rgb, f.instance)
-            if rep:
-                infer_ms.append(time.perf_counter() - t0)
-                infer_cpu.append(time.thread_time() - c0)
-            c0, t0 = time.thread_time(), time.perf_counter()
-            proc.process(*m)
-            if rep:
-                whole_ms.append(time.perf_counter() - t0)
-                whole_cpu.append(time.thread_time() - c0)
-    params = {'scene': 'lab', 'image': '640x480', 'frames': len(frames),
-              'objects per frame': round(n_obj, 1)}
-    print('ground truth: %d lab frames, %.1f objects per frame' % (len(frames), n_obj))
-    return [record('ground_truth backend infer', 'ms', np.asarray(infer_ms) * 1e3, **params),
-            record('ground_truth backend infer (thread CPU)', 'ms', np.asarray(infer_cpu) * 1e3,
-                   **params),
-            record('ground_truth whole callback', 'ms', np.asarray(whole_ms) * 1e3, **params),
-            record('ground_truth whole callback (thread CPU)', 'ms', np.asarray(whole_cpu) * 1e3,
-                   **params)]
+    info = camera_info_from_intrinsics(sim.intrinsics, header)
+    depth = [numpy_to_image(f.depth, '16UC1' if f.depth.dtype == np.uint16 else '32FC1', header)
+             for f in frames]
+    color = [numpy_to_image(f.rgb, 'rgb8', header) for f in frames]
+    records = []
+    for label, images in (('', [f.instance.astype(np.int32) for f in frames]),
+                          (' (3 largest objects)', [largest(f.instance, 3) for f in frames])):
+        n_obj = float(np.mean([len(np.unique(m)) - 1 for m in images]))
+        masks = [numpy_to_image(m, '32SC1', header) for m in images]
+        backend = GroundTruthBackend()
+        proc = FrameProcessor(GroundTruthBackend(), DetectionConfig(backend='ground_truth'),
+                              StageStats())
+        infer_ms, infer_cpu, whole_ms, whole_cpu = [], [], [], []
+        for rep in range(4):
+            for f, c, d, m, mm in zip(frames, color, depth, images, masks):
+                c0, t0 = time.thread_time(), time.perf_counter()
+                backend.infer(f.rgb, m)
+                if rep:
+                    infer_ms.append(time.perf_counter() - t0)
+                    infer_cpu.append(time.thread_time() - c0)
+                c0, t0 = time.thread_time(), time.perf_counter()
+                proc.process(c, d, info, mm)
+                if rep:
+                    whole_ms.append(time.perf_counter() - t0)
+                    whole_cpu.append(time.thread_time() - c0)
+        params = {'scene': 'lab', 'image': '640x480', 'frames': len(frames),
+                  'objects per frame': round(n_obj, 1)}
+        print('ground truth%s: %d lab frames, %.1f objects per frame' % (label, len(frames), n_obj))
+        for name, samples in (('backend infer', infer_ms), ('backend infer (thread CPU)', infer_cpu),
+                              ('whole callback', whole_ms),
+                              ('whole callback (thread CPU)', whole_cpu)):
+            records.append(record('ground_truth %s%s' % (name, label), 'ms',
+                                  np.asarray(samples) * 1e3, **params))
+    return records
 
 
 def main() -> None:
