@@ -94,6 +94,7 @@ class Stress:
         res['bag'] = os.path.relpath(bag, ROOT)
         pipe = Pipeline(self.ros)
         play = None
+        diag = Diagnostics()
         try:
             pipe.start_all()
             client = WorldClient()
@@ -104,15 +105,23 @@ class Stress:
             res['objects_at_start'] = len(client.get_all())
             log('load: %d clients x %.0f s while the lab bag streams at 30 Hz (%d objects)'
                 % (a.clients, a.load_seconds, res['objects_at_start']))
+            frames0, t_load = diag.get('frames'), time.monotonic()
             calls = reliability.run_clients(self.ros, a.clients, a.load_seconds,
                                             os.path.join(OUT, 'load_clients'))
+            res['world_frames_per_s'] = round((diag.get('frames') - frames0)
+                                              / (time.monotonic() - t_load), 1)
             self.ros.stop(play)
             play = None
             final = client.settled()
             table = reliability.latency_table(calls)
             removed = reliability.removed_ids(calls)
             problems = reliability.load_problems(calls)
-            res.update({'latency_ms': table, 'removed': len(removed), 'objects_at_end': len(final)})
+            by_op = {op: sum(len(c.get('removed', [])) for r in calls for c in r['calls']
+                             if c['op'] == op) for op in ('remove', 'clean_up')}
+            res.update({'latency_ms': table, 'removed': len(removed), 'objects_at_end': len(final),
+                        'removed_by': by_op})
+            log('  the world node mapped %.1f frames/s meanwhile; removed: %d by remove, %d by '
+                'clean_up' % (res['world_frames_per_s'], by_op['remove'], by_op['clean_up']))
             for op in sorted(table):
                 t = table[op]
                 log('  %-9s %6d calls  %d failed  p50 %7.1f ms  p99 %7.1f ms  max %7.1f ms'
@@ -132,6 +141,7 @@ class Stress:
             if play is not None:
                 self.ros.stop(play)
             pipe.stop_all()
+            diag.sub.unregister()
         logs = self.new_log_problems()
         res['log_problems'] = logs
         self.check('load', not logs, 'no exception in the node logs%s'
@@ -237,7 +247,7 @@ class Stress:
                      label='objects in the map')
             ax2.set_ylabel('objects')
             ax2.legend(loc='lower right', fontsize=8)
-        ax.set_xlabel('s since the nodes started')
+        ax.set_xlabel('s since the replay started')
         ax.set_ylabel('MiB')
         ax.set_title('Resident memory during a %.0f s looped warehouse replay' % res['seconds'])
         ax.legend(loc='upper left', fontsize=8)
@@ -271,20 +281,29 @@ class Stress:
                 pipe.start('/world')
                 pipe.wait_ready(nodes=['/world'])
                 reloaded = client.snapshot()
-                lost = [i for i, o in before.items() if o['confirmed'] and i not in saved
-                        and fused_into(o, saved) is None]
-                missing = sorted(set(saved) - set(reloaded))
+                gone = [i for i, o in before.items() if o['confirmed'] and i not in saved]
+                lost = [i for i in gone if fused_into(before[i], saved) is None]
+                fused = [i for i in gone if i not in lost]
+                # the bag streams on during the restart: an unconfirmed saved object may be
+                # cleaned up at once, a confirmed one may be fused into another by a new view
+                missing = sorted(i for i, o in saved.items() if o['confirmed'] and i not in reloaded
+                                 and fused_into(o, reloaded) is None)
+                cleaned = sorted(i for i, o in saved.items() if not o['confirmed']
+                                 and i not in reloaded)
                 reused = [i for i, o in reloaded.items() if i in used_ids
                           and o['first_seen'] > used_ids[i] + 1e-3]
                 for i, o in list(before.items()) + list(reloaded.items()):
                     used_ids.setdefault(i, o['first_seen'])
                 cycles.append({'confirmed_before': sum(o['confirmed'] for o in before.values()),
                                'saved': len(saved), 'reloaded': len(reloaded), 'lost': lost,
-                               'missing_after_reload': missing, 'reused_ids': reused})
+                               'fused_before_the_save': fused,
+                               'missing_after_reload': missing,
+                               'unconfirmed_cleaned_after_reload': cleaned, 'reused_ids': reused})
                 log('  kill %d: %d confirmed before the autosave, %d saved, %d after the '
-                    'restart; lost %s, not reloaded %s, reused IDs %s'
+                    'restart; lost %s, fused into another before the save %s, confirmed not '
+                    'reloaded %s, unconfirmed cleaned up %s, reused IDs %s'
                     % (k + 1, cycles[-1]['confirmed_before'], len(saved), len(reloaded), lost,
-                       missing, reused))
+                       fused, missing, cleaned, reused))
                 if play.poll() is not None:
                     break
             play.wait(120.0)

@@ -116,7 +116,7 @@ class FaultsTest(unittest.TestCase):
             s = saved_objs.get(oid)
             if s is None:
                 if fused_into(o, {i: {'label': x.label, 'n_detections': x.n_detections,
-                                      'centroid': tuple(x.centroid)}
+                                      'first_seen': x.first_seen, 'centroid': tuple(x.centroid)}
                                   for i, x in saved_objs.items()}) is None:
                     lost.append((oid, o['label']))
                 continue

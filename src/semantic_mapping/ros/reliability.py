@@ -246,11 +246,13 @@ def summary(o) -> dict:
 
 def fused_into(missing: dict, later: Dict[int, dict], radius: float = 1.0) -> Optional[int]:
     """The object of ``later`` that an object no longer there could have been fused into
-    (``fuse_fragments``): same label, centroid within ``radius``, at least as many detections;
+    (``fuse_fragments``; a fusion keeps the earlier ``first_seen`` and adds the detections):
+    same label, centroid within ``radius``, first seen no later, at least as many detections;
     None if there is none (then the object was lost)."""
     best = None
     for oid, o in later.items():
-        if o['label'] != missing['label'] or o['n_detections'] < missing['n_detections']:
+        if o['label'] != missing['label'] or o['n_detections'] < missing['n_detections'] \
+                or o['first_seen'] > missing['first_seen'] + 1e-3:
             continue
         d = math.dist(o['centroid'], missing['centroid'])
         if d <= radius and (best is None or d < best[0]):
