@@ -34,13 +34,14 @@ PLACES = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [2.0, 1.0, 0.0], [-3.0, 2.0
 def observations(draw):
     """One observation: a (partial) box surface near one of PLACES, or bad input."""
     kind = draw(st.sampled_from(['good'] * 6 + ['few', 'nan', 'nolabel', 'empty']))
-    label = draw(st.sampled_from(LABELS))
+    label = draw(st.sampled_from(LABELS + ('chair', 'cup')))   # mostly two static labels
     place = PLACES[draw(st.integers(0, len(PLACES) - 1))]
     seed = draw(st.integers(0, 2**16))
     rng = np.random.default_rng(seed)
-    jitter = rng.normal(0.0, draw(st.sampled_from([0.0, 0.02, 0.1])), 3)
+    jitter = rng.normal(0.0, draw(st.sampled_from([0.0, 0.0, 0.02, 0.1])), 3)
     size = draw(st.sampled_from([(0.3, 0.3, 0.3), (0.2, 0.4, 0.6), (0.5, 0.1, 0.1)]))
-    sides = draw(st.sampled_from([None, [(0, 1), (2, 1)], [(1, -1)], [(0, -1), (1, 1), (2, -1)]]))
+    sides = draw(st.sampled_from([None, None, [(0, 1), (2, 1)], [(1, -1)],
+                                  [(0, -1), (1, 1), (2, -1)]]))
     pts = testing.box_surface(place + jitter, size, step=0.05, sides=sides, noise=0.003, rng=rng)
     if kind == 'few':
         pts = pts[:draw(st.integers(0, 5))]
@@ -123,6 +124,8 @@ class WorldMachine(RuleBasedStateMachine):
         for what in ('inserted', 'merged', 'replaced', 'fused', 'rejected'):
             if getattr(result, what):
                 event('update: %s' % what)
+        if any(len(o.votes) > 1 for o in self.model.objects()):
+            event('an object with votes for several labels')
         accepted = [i for i in result.assigned if i is not None]
         assert len(accepted) + len(result.rejected) == len(frame)
         # new IDs are fresh and above every earlier one
