@@ -26,7 +26,7 @@ its path, as rendered (~12 instances) and with only the 3 largest instances of e
 DetectionArray out, ByteTrack included), wall and thread CPU time.
 
 ``BENCH_REPEAT`` (default 30) iterations per model, fewer (at least 10) when a model has used
-``BENCH_BUDGET_S`` (default 35 s); about 30 s on a quiet 2-core machine, 2 minutes at load 8.
+``BENCH_BUDGET_S`` (default 30 s); about 30 s on a quiet 2-core machine, 2 minutes at load 8.
 Run: ``scripts/rosenv.sh .venv/bin/python bench/bench_detection.py``.
 """
 
@@ -57,7 +57,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED',
                         os.path.normpath(os.path.join(HERE, '..', '..', 'shared')))
 REPEAT = int(os.environ.get('BENCH_REPEAT', '30'))
-BUDGET_S = float(os.environ.get('BENCH_BUDGET_S', '35'))  # per model; at least 10 iterations
+BUDGET_S = float(os.environ.get('BENCH_BUDGET_S', '30'))  # per model; at least 10 iterations
 MODEL_DIR = os.path.join(OUT_DIR, 'models')
 INT8 = os.path.join(SHARED, 'models', 'yolov8n-seg-coco-int8.onnx')
 
@@ -116,7 +116,7 @@ def bench_model(label: str, path: str, source: str, rgb: np.ndarray, msgs) -> Li
         inner.append(time.perf_counter() - t0)
         return out
 
-    for _ in range(3):  # warm-up (onnxruntime's first runs, tracks confirmed)
+    for _ in range(2):  # warm-up (onnxruntime's first runs, tracks confirmed)
         real_run(blob)
         proc.process(*msgs)
     stats = StageStats(window=10 * REPEAT)

@@ -8,4 +8,7 @@
 - :mod:`.backend`: the backend interface the node uses and :func:`make_backend`.
 - :mod:`.pipeline`: backend + tracker + per-stage timing, one call per frame.
 - :mod:`.draw`: the annotated debug image.
+- :mod:`.ground_truth`: the simulator's instance masks as a backend (with detector-like noise).
+- :mod:`.export`: a float32 model from a dynamically quantized one (needs the ``onnx`` package;
+  ``tools/export_model --dequantize``, the benchmark's fp32 models).
 """
