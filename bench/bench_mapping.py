@@ -136,6 +136,7 @@ class Case:
                 'omp_threads': os.environ.get('OMP_NUM_THREADS'),
                 'pixel_stride': self.cfg.pixel_stride, 'box': self.cfg.box,
                 'voxel_size': self.cfg.cloud.voxel_size,
+                'sor_nb_neighbors': self.cfg.cloud.sor_nb_neighbors,
                 'mask_pixels': int(sum(r.counts.get('mask', 0) for r in self.result.instances)),
                 'min_ms': float(wall.min() * 1e3), 'p10_ms': float(np.percentile(wall, 10) * 1e3)}
 
@@ -156,6 +157,10 @@ def main(repeat: int = 60, warmup: int = 5) -> None:
              BASE_OBJECTS),
         Case('pixel_stride_1_box_pca', dataclasses.replace(base, pixel_stride=1, box='pca'),
              five, buf, BASE_OBJECTS),
+        # the neighbour query of SOR is the largest single cost: what 10 neighbours would save
+        Case('sor_nb_neighbors_10', dataclasses.replace(
+            base, cloud=dataclasses.replace(base.cloud, sor_nb_neighbors=10)), five, buf,
+            BASE_OBJECTS),
     ]
     series = {n: (cases[0] if n == BASE_OBJECTS else Case('default', base, message(n), buf, n))
               for n in SERIES}
@@ -174,7 +179,7 @@ def main(repeat: int = 60, warmup: int = 5) -> None:
             records.append(record('stage_%s_%s' % (stage, name), 'ms', [st['median_ms']],
                                   note='median of the stage over the run (per object for '
                                   'project, filter and box)', config=name))
-        if name in ('default', 'pixel_stride_1'):
+        if name in ('default', 'pixel_stride_1', 'sor_nb_neighbors_10'):
             for i, r in enumerate(case.result.instances):
                 label = '%d_%s' % (i, instances[i].label.replace(' ', '_'))
                 for stage in STAGES:
