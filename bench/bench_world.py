@@ -32,8 +32,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from bench.common import measure, record, write_results  # noqa: E402
 from semantic_mapping import testing  # noqa: E402
-from semantic_mapping.cloud import oriented_box  # noqa: E402
-from semantic_mapping.types import ObjectRecord  # noqa: E402
+from semantic_mapping.types import ObjectRecord, OrientedBox  # noqa: E402
 from semantic_mapping.world import WorldConfig, WorldModel  # noqa: E402
 
 SIZES = {'chair': (0.5, 0.5, 0.9), 'dining table': (1.2, 0.8, 0.75), 'tv': (1.0, 0.1, 0.6),
@@ -61,9 +60,12 @@ def observation(i, rng, sides):
     gx, gy = i % COLUMNS, i // COLUMNS
     center = np.array([gx * SPACING, gy * SPACING, size[2] / 2])
     pts = view(center, size, sides, rng)
+    # the box the mapping node would send (used on insert; merges recompute it): the synthetic
+    # box itself, so building 5000 objects does not spend minutes on minimal boxes
     return ObjectRecord(label=label, class_id=LABELS.index(label), score=float(rng.uniform(0.5, 1)),
                         points=pts, centroid=pts.mean(axis=0).astype(np.float64),
-                        box=oriented_box(pts), stamp=0.0)
+                        box=OrientedBox(center, np.eye(3), np.asarray(size, np.float64)),
+                        stamp=0.0)
 
 
 FRONT = [(0, -1), (2, 1), (1, -1)]      # a view from -x, -y, above
@@ -164,29 +166,41 @@ def bench_updates(records, rng):
 
 def bench_per_frame(records, world, rng):
     """Frame cost vs objects per frame at 1000 stored (steady state and inserts), and the
-    ratio frame(k) / (k x frame(1)): below 1 = sub-linear. (Parameter ``stored_objects``, not
-    ``stored``, so bench/report.py's plot vs stored takes only :func:`bench_updates`.)"""
+    ratio frame(k) / (k x frame(1)): below 1 = sub-linear. The frame sizes take turns (one
+    frame of each per round), so they share the machine's load. (Parameter ``stored_objects``,
+    not ``stored``, so bench/report.py's plot vs stored takes only :func:`bench_updates`.)"""
     n = len(world)
     for kind, path in (('merge same side', 'merged'), ('insert', 'inserted')):
-        base = None
+        runs = {}
         for k in PER_FRAME:
-            if path == 'merged':
-                f = Frames(world, merge_frames(n, k, rng, FRONT, FRAMES), path, 3e4)
-                wall, cpu = measure2(f.run, repeat=FRAMES)
-            else:
-                f = Frames(world, insert_frames(n, k, rng, FRAMES), path, 4e4)
-                wall, cpu = measure2(f.run, repeat=FRAMES, warmup=2, setup=f.undo)
-                f.undo()
-            add(records, 'update per frame, %s, %d objects per frame, %d stored'
-                % (kind, k, n), wall, cpu, stored_objects=n, objects_per_frame=k, path=kind)
-            if base is None:
-                base = (np.median(wall), np.median(cpu))
-            else:
+            frames = merge_frames(n, k, rng, FRONT, FRAMES) if path == 'merged' \
+                else insert_frames(n, k, rng, FRAMES + 2)
+            runs[k] = Frames(world, frames, path, 3e4 if path == 'merged' else 4e4)
+        wall = {k: [] for k in PER_FRAME}
+        cpu = {k: [] for k in PER_FRAME}
+        for rnd in range(FRAMES + (2 if path == 'inserted' else 0)):
+            for k in PER_FRAME:
+                f = runs[k]
+                t0, c0 = time.perf_counter(), time.process_time()
+                f.run()
+                c1, t1 = time.process_time(), time.perf_counter()
+                if path == 'inserted':
+                    f.undo()
+                    if rnd < 2:
+                        continue          # warm-up rounds
+                wall[k].append(t1 - t0)
+                cpu[k].append(c1 - c0)
+        base = (np.median(wall[1]), np.median(cpu[1]))
+        for k in PER_FRAME:
+            add(records, 'update per frame, %s, %d objects per frame, %d stored' % (kind, k, n),
+                np.asarray(wall[k]), np.asarray(cpu[k]), stored_objects=n, objects_per_frame=k,
+                path=kind)
+            if k > 1:
                 records.append(record(
                     'world frame cost ratio, %s, %d vs 1 objects per frame (< 1 = sub-linear)'
-                    % (kind, k), 'ratio', [np.median(cpu) / (k * base[1])], stored_objects=n,
-                    objects_per_frame=k, path=kind, clock='cpu',
-                    wall_ratio=float(np.median(wall) / (k * base[0]))))
+                    % (kind, k), 'ratio', [np.median(cpu[k]) / (k * base[1])],
+                    stored_objects=n, objects_per_frame=k, path=kind, clock='cpu',
+                    wall_ratio=float(np.median(wall[k]) / (k * base[0]))))
 
 
 def bench_full_merge(records, rng):
