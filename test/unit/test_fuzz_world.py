@@ -314,3 +314,43 @@ def test_an_object_seen_again_is_reidentified(seed, label, mode, same_label):
     res = model.update([far], 3.0)
     assert len(res.inserted) == 1 and res.inserted[0] > first.inserted[0]
     assert len(model) == 2
+
+
+@st.composite
+def odd_clouds(draw):
+    """Clouds of any scale and shape: duplicates, lines, planes, huge and tiny coordinates."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**16)))
+    n = draw(st.integers(0, 60))
+    kind = draw(st.sampled_from(['blob', 'duplicates', 'line', 'plane']))
+    pts = rng.normal(0, 1, (n, 3))
+    if kind == 'duplicates':
+        pts[:] = pts[:1] if n else pts
+    elif kind == 'line':
+        pts[:, 1:] = 0.0
+    elif kind == 'plane':
+        pts[:, 2] = 0.0
+    pts = pts * draw(st.sampled_from([1e-4, 0.05, 1.0, 1e3, 1e6])) + \
+        draw(st.sampled_from([0.0, 1e4, -1e7, 3e8]))
+    if n and draw(st.booleans()):
+        pts[rng.random(n) < 0.2] = draw(st.sampled_from([np.nan, np.inf]))
+    return pts.astype(np.float32)
+
+
+@fuzz(60)
+@given(st.lists(st.tuples(odd_clouds(), st.sampled_from(LABELS)), min_size=1, max_size=6),
+       world_configs())
+def test_update_accepts_any_cloud(frames, cfg):
+    """Degenerate, huge or tiny clouds are inserted or merged or rejected; never an exception,
+    and the map stays consistent."""
+    model = WorldModel(cfg)
+    accepted = 0
+    for t, (pts, label) in enumerate(frames):
+        rec = ObjectRecord(label=label, class_id=0, score=0.5, points=pts, centroid=np.zeros(3),
+                           box=OrientedBox.empty(), track_id=0)
+        res = model.update([rec, rec], float(t))           # the same view twice in one frame
+        accepted += sum(i is not None for i in res.assigned)
+    assert votes_total(model) == accepted
+    for o in model.objects():
+        check_object(o)
+    model.query((0.0, 0.0, 0.0), 1e9)
+    model.clean_up(1e9)
