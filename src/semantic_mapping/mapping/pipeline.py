@@ -70,7 +70,8 @@ def check_transform(T_world_camera: np.ndarray) -> np.ndarray:
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise FrameError('T_world_camera must be a finite 4x4 matrix, got shape %s' % (T.shape,))
     R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-2) or not np.allclose(T[3], [0, 0, 0, 1]):
+    if float(np.abs(R @ R.T - np.eye(3)).max()) > 1e-2 \
+            or float(np.abs(T[3] - (0.0, 0.0, 0.0, 1.0)).max()) > 1e-8:
         raise FrameError('T_world_camera is not a rigid transform (rotation not orthonormal or '
                          'last row not [0 0 0 1])')
     return T
