@@ -3,7 +3,9 @@
 Round trips through the wire format (genpy serialize / deserialize): images of every supported
 encoding with random sizes, row padding and byte order; depth; PointCloud2 with any x/y/z
 layout; Detection / DetectionArray and Object messages with random contents. Malformed
-messages give a :class:`ConversionError` (a ValueError) with a message, never another
+messages (unknown encodings, short steps, truncated data, PointField types outside 1..8, fields
+past point_step, padded or short row_step, stamps ROS time cannot hold) give a
+:class:`ConversionError` (a ValueError) with a message, never another
 exception: that is the one the nodes catch. Settings: ``fuzz_common``.
 """
 
@@ -212,6 +214,44 @@ def test_cloud_to_points_reads_any_layout(layout, width, height, big, seed):
         np.testing.assert_array_equal(pts[:, k], rec[c].astype(np.float32))
 
 
+@fuzz(60)
+@given(cloud_layouts(), st.integers(1, 5), st.integers(2, 4), st.integers(1, 7))
+def test_organized_cloud_with_row_padding(layout, width, height, pad):
+    """row_step > width x point_step (padded rows of an organized cloud) is read row by row."""
+    fields, point_step = layout
+    dtype = np.dtype({'names': [f[0] for f in fields], 'formats': ['<' + _PF[f[2]] for f in fields],
+                      'offsets': [f[1] for f in fields], 'itemsize': point_step})
+    rec = np.zeros((height, width), dtype=dtype)
+    for k, c in enumerate('xyz'):
+        rec[c] = (np.arange(width * height).reshape(height, width) % 50) + k
+    rows = np.concatenate([rec.view(np.uint8).reshape(height, -1),
+                           np.full((height, pad), 255, np.uint8)], axis=1)
+    msg = PointCloud2(height=height, width=width, is_bigendian=False, point_step=point_step,
+                      row_step=point_step * width + pad, is_dense=True, data=rows.tobytes(),
+                      fields=[PointField(name, off, dt, 1) for name, off, dt in fields])
+    pts = conv.cloud_to_points(wire(msg))
+    assert pts.shape == (width * height, 3)
+    for k, c in enumerate('xyz'):
+        np.testing.assert_array_equal(pts[:, k], rec[c].reshape(-1).astype(np.float32))
+
+
+@fuzz(150)
+@given(st.lists(st.tuples(st.sampled_from(['x', 'y', 'z', 'rgb']), st.integers(0, 24),
+                          st.integers(0, 9), st.integers(0, 2)), max_size=5),
+       st.integers(0, 24), st.integers(0, 5), st.integers(0, 3), st.integers(0, 200),
+       st.booleans())
+def test_malformed_cloud_gives_conversion_error(fields, point_step, width, height, nbytes, big):
+    """Unknown datatypes, fields past point_step, zero point_step, missing fields, short data:
+    a ConversionError (the world node skips that object), never another exception."""
+    msg = PointCloud2(height=height, width=width, is_bigendian=big, point_step=point_step,
+                      row_step=point_step * width, data=bytes(nbytes),
+                      fields=[PointField(n, o, d, c) for n, o, d, c in fields])
+    out = expect_conversion_error(conv.cloud_to_points, msg)
+    if out is not None:
+        assert out.dtype == np.float32 and out.ndim == 2 and out.shape[1] == 3
+        assert out.shape[0] <= width * height
+
+
 # ----------------------------------------------------------------------------------- detections
 
 labels = st.text(alphabet=string.printable + 'äöü中文 \x00', max_size=20)
@@ -324,3 +364,16 @@ def test_object_round_trip(rec, with_cloud):
         np.testing.assert_array_equal(back.points, rec.points)
     else:
         assert back.points.shape == (0, 3)
+
+
+@fuzz(40)
+@given(object_records(), st.sampled_from(['stamp', 'first_seen', 'last_seen']),
+       st.sampled_from([float('nan'), -1.0, float('inf'), 5e9, 1e300]))
+def test_object_with_stamps_out_of_range_still_gives_a_message(rec, field, value):
+    """Stamps ROS time cannot hold (negative, NaN, inf, beyond 2**32 s) become a message that
+    can be published (or a ConversionError), never another exception."""
+    setattr(rec, field, value)
+    msg = expect_conversion_error(conv.object_to_msg, rec)
+    if msg is not None:
+        back = conv.msg_to_object(wire(msg))
+        assert np.isfinite(getattr(back, field))
