@@ -373,7 +373,17 @@ def main() -> None:
                     help='rosbag play rates for the live run')
     args = ap.parse_args()
     records: List[Dict[str, Any]] = []
-    failures = []
+    failures: List[str] = []
+    try:
+        measure_all(args, records, failures)
+    except KeyboardInterrupt:       # python -m bench's time limit: keep what was measured
+        failures.append('interrupted (time limit or Ctrl-C); the records so far are kept')
+    write_results('bench_e2e', records)
+    if failures:
+        sys.exit('bench_e2e: ' + '; '.join(failures))
+
+
+def measure_all(args, records: List[Dict[str, Any]], failures: List[str]) -> None:
     bag = lab_bag()
     if args.only in (None, 'offline'):
         offline(bag, 'lab, ground truth, ~3 objects per frame', records,
@@ -390,9 +400,6 @@ def main() -> None:
             live(bag, records, args.rates)
         except Exception as exc:  # noqa: BLE001 - keep the offline records
             failures.append('live pipeline: %s: %s' % (type(exc).__name__, exc))
-    write_results('bench_e2e', records)
-    if failures:
-        sys.exit('bench_e2e: ' + '; '.join(failures))
 
 
 if __name__ == '__main__':
