@@ -33,7 +33,8 @@ PLACES = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [2.0, 1.0, 0.0], [-3.0, 2.0
 @st.composite
 def observations(draw):
     """One observation: a (partial) box surface near one of PLACES, or bad input."""
-    kind = draw(st.sampled_from(['good'] * 6 + ['few', 'nan', 'nolabel', 'empty']))
+    kind = draw(st.sampled_from(['good'] * 6 + ['few', 'nan', 'nolabel', 'empty', 'nanscore',
+                                                 'oddscore', 'badshape']))
     label = draw(st.sampled_from(LABELS + ('chair', 'cup')))   # mostly two static labels
     place = PLACES[draw(st.integers(0, len(PLACES) - 1))]
     seed = draw(st.integers(0, 2**16))
@@ -52,8 +53,15 @@ def observations(draw):
         label = ''
     elif kind == 'empty':
         pts = np.zeros((0, 3), np.float32)
+    elif kind == 'badshape':
+        pts = pts.reshape(-1)[:(pts.size // 2) * 2].reshape(-1, 2)
+    score = draw(st.floats(0.0, 1.0))
+    if kind == 'nanscore':
+        score = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+    elif kind == 'oddscore':
+        score = draw(st.sampled_from([-1.0, 7.5, 1e30]))
     return ObjectRecord(label=label, class_id=LABELS.index(label) if label else -1,
-                        score=draw(st.floats(0.0, 1.0)), points=pts, centroid=np.zeros(3),
+                        score=score, points=pts, centroid=np.zeros(3),
                         box=OrientedBox.empty(), track_id=draw(st.integers(-1, 3)))
 
 
@@ -143,9 +151,11 @@ class WorldMachine(RuleBasedStateMachine):
         self.votes += len(accepted)
         self.labels |= {ob.label for ob, i in zip(frame, result.assigned) if i is not None}
         for ob, i in zip(frame, result.assigned):
-            if i is None:
-                assert (not ob.label or np.isfinite(ob.points).all(axis=1).sum()
-                        < self.model.cfg.cleaning.min_points)
+            pts = np.asarray(ob.points)
+            bad = (not ob.label or not np.isfinite(ob.score) or pts.ndim != 2
+                   or (pts.size and pts.shape[1] != 3)
+                   or np.isfinite(pts).all(axis=1).sum() < self.model.cfg.cleaning.min_points)
+            assert (i is None) == bad, 'accepted or rejected wrongly: %s' % (result.rejected,)
 
     @precondition(lambda self: len(self.model) > 0)
     @rule(data=st.data())
