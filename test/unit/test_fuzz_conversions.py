@@ -377,3 +377,29 @@ def test_object_with_stamps_out_of_range_still_gives_a_message(rec, field, value
     if msg is not None:
         back = conv.msg_to_object(wire(msg))
         assert np.isfinite(getattr(back, field))
+
+
+@fuzz(40)
+@given(detection_frames(), st.lists(st.tuples(st.integers(0, 6), st.integers(0, 6),
+                                              st.sampled_from(ENCODINGS + ['bad']),
+                                              st.integers(0, 60)), max_size=4),
+       st.randoms(use_true_random=False))
+def test_bad_detections_are_skipped_not_fatal(frame, bad, rnd):
+    """msg_to_frame_skipping keeps every good detection in order and names every bad one."""
+    msg = conv.frame_to_msg(frame)
+    good = list(msg.detections)
+    for bw, bh, enc, nbytes in bad:
+        det = Detection(label='bad', score=0.1)
+        det.box.width, det.box.height = bw, bh
+        det.mask = Image(height=bh + 1, width=bw, encoding=enc, step=bw, data=bytes(nbytes))
+        msg.detections.insert(rnd.randint(0, len(msg.detections)), det)
+    out, skipped = conv.msg_to_frame_skipping(wire(msg))
+    assert len(out.instances) + len(skipped) == len(msg.detections)
+    assert len(out.instances) >= len(good)
+    assert all(isinstance(i, int) and why.strip() for i, why in skipped)
+    assert [msg.detections[i].label for i, _ in skipped] == ['bad'] * len(skipped)
+    kept = [i for i in out.instances if i.label != 'bad' or i.score != np.float32(0.1)]
+    assert len(kept) == len(good)
+    for a, b in zip(frame.instances, kept):
+        assert (a.label, tuple(a.box)) == (b.label, b.box)
+        np.testing.assert_array_equal(a.mask, b.mask)
