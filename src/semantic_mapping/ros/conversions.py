@@ -42,6 +42,8 @@ IMAGE_ENCODINGS: Dict[str, Tuple[np.dtype, int]] = {
 }
 
 _LITTLE = sys.byteorder == 'little'
+_BROKEN = ('; the publisher sent a broken image (check the camera driver or the bag; this frame '
+           'is skipped)')
 
 
 # ----------------------------------------------------------------------------- time and headers
@@ -93,12 +95,12 @@ def image_to_numpy(msg: Image) -> np.ndarray:
     step = int(msg.step)
     if step < row_bytes:
         raise ConversionError('image step %d is smaller than width %d x %d bytes per pixel = %d '
-                              '(encoding %s); the message is malformed'
-                              % (step, w, channels * dtype.itemsize, row_bytes, enc))
+                              '(encoding %s); the message is malformed%s'
+                              % (step, w, channels * dtype.itemsize, row_bytes, enc, _BROKEN))
     data = msg.data
     if len(data) < step * h:
         raise ConversionError('image data is truncated: %d bytes, expected step %d x height %d = %d '
-                              '(encoding %s)' % (len(data), step, h, step * h, enc))
+                              '(encoding %s)%s' % (len(data), step, h, step * h, enc, _BROKEN))
     if isinstance(data, (list, tuple)):
         data = bytes(bytearray(data))
     buf = np.frombuffer(data, dtype=np.uint8, count=step * h).reshape(h, step)[:, :row_bytes]
