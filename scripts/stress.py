@@ -120,8 +120,9 @@ class Stress:
                              if c['op'] == op) for op in ('remove', 'clean_up')}
             res.update({'latency_ms': table, 'removed': len(removed), 'objects_at_end': len(final),
                         'removed_by': by_op})
-            log('  the world node mapped %.1f frames/s meanwhile; removed: %d by remove, %d by '
-                'clean_up' % (res['world_frames_per_s'], by_op['remove'], by_op['clean_up']))
+            log('  removed: %d by remove, %d by clean_up; the world node mapped %s frames/s '
+                'meanwhile (its /diagnostics)' % (by_op['remove'], by_op['clean_up'],
+                                                  res['world_frames_per_s']))
             for op in sorted(table):
                 t = table[op]
                 log('  %-9s %6d calls  %d failed  p50 %7.1f ms  p99 %7.1f ms  max %7.1f ms'
