@@ -265,16 +265,19 @@ class UpdateResult:
 
 
 class _Obs:
-    """An observation prepared outside the lock: finite points, centroid, keys."""
+    """An observation prepared outside the lock: finite points, centroid, the cell key of
+    every point (``point_keys``, -1 outside the packable range) and the sorted unique ``keys``
+    (what :func:`occupancy.voxel_keys` gives)."""
 
-    __slots__ = ('rec', 'points', 'centroid', 'keys', 'stamp', 'dynamic')
+    __slots__ = ('rec', 'points', 'centroid', 'point_keys', 'keys', 'stamp', 'dynamic')
 
     def __init__(self, rec: ObjectRecord, points: np.ndarray, cell: float, stamp: float,
                  dynamic: bool):
         self.rec = rec
         self.points = points
         self.centroid = points.astype(np.float64).mean(axis=0)
-        self.keys = occupancy.voxel_keys(points, cell)
+        self.point_keys = occupancy.point_keys(points, cell)
+        self.keys = np.unique(self.point_keys[self.point_keys >= 0])
         self.stamp = stamp
         self.dynamic = dynamic
 
@@ -561,20 +564,24 @@ class WorldModel:
         merged, _ = clean_cloud(np.concatenate([obj.points] + views), c)
         return merged if merged.shape[0] >= c.min_points else None
 
-    def _added_points(self, obj: MappedObject, views: List[np.ndarray]) -> Optional[np.ndarray]:
+    def _added_points(self, obj: MappedObject, views: List[np.ndarray],
+                      view_keys: Optional[List[np.ndarray]] = None) -> Optional[np.ndarray]:
         """``merge_mode: incremental``: the points the views add to ``obj``, or None.
 
         The stored cloud is clean already, so only the new points farther than one voxel from
         it (looked for outside the occupancy cells it occupies) are voxelized and cleaned,
         together with the stored points around them (within ``max(ror_radius, 3 voxels)``) as
         context. The cost depends on what a view adds, not on the object's size.
+        ``view_keys``: the ``dice_cell`` key of every point of each view, if known.
         """
         c = self.cfg.cleaning
         v, cell = c.voxel_size, self.cfg.dice_cell
         margin = max(c.ror_radius, 3.0 * v)
         new = np.concatenate(views)
+        keys = occupancy.point_keys(new, cell) if view_keys is None \
+            else np.concatenate(view_keys)
         # candidates: new points in occupancy cells the object does not occupy yet
-        cand = new[~occupancy.contains(obj.keys, occupancy.point_keys(new, cell))]
+        cand = new[~occupancy.contains(obj.keys, keys)]
         if cand.shape[0] == 0:
             return None
         # the stored points around them (cells of ``margin`` metres, one ring)
@@ -664,7 +671,8 @@ class WorldModel:
                         if merged is not None:
                             obj.set_points(merged, None, self.cfg.dice_cell)
                     else:
-                        added = self._added_points(obj, [o.points for o in obs])
+                        added = self._added_points(obj, [o.points for o in obs],
+                                                   [o.point_keys for o in obs])
                         if added is not None:
                             obj.append_points(added, self.cfg.dice_cell)
                     result.merged.append(oid)
