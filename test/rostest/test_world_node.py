@@ -284,6 +284,37 @@ class WorldNodeTest(unittest.TestCase):
             time.sleep(0.1)
         self.assertEqual(now[0].n_detections, chair.n_detections + 1)
 
+    def test_7_include_clouds_on_a_big_map(self):
+        # 300 objects of 4000 points (14 MB of clouds) loaded into the spare node
+        from semantic_mapping.world import save_map
+        from semantic_mapping.world.model import MappedObject
+        rng = np.random.default_rng(0)
+        objs = []
+        for i in range(300):
+            pts = (rng.uniform(-0.3, 0.3, (4000, 3)) + [1.5 * (i % 20), 1.5 * (i // 20), 0.4])
+            pts = pts.astype(np.float32)
+            objs.append(MappedObject(id=i + 1, points=pts, centroid=pts.mean(0).astype(float),
+                                     box=OrientedBox(pts.mean(0).astype(float), np.eye(3),
+                                                     np.full(3, 0.6)),
+                                     votes={}, label='crate', n_detections=3, confirmed=True))
+        save_map(os.path.join(self.map_dir, 'big'), objs, next_id=301)
+        res = rospy.ServiceProxy('/world_reload/load_map', LoadMap)('big', True)
+        self.assertTrue(res.success, res.message)
+        self.assertEqual(res.n_objects, 300)
+        t0 = time.monotonic()
+        got = self._objects('/world_reload', clouds=True)
+        took = time.monotonic() - t0
+        self.assertEqual(len(got), 300)
+        self.assertEqual(sum(o.cloud.width for o in got), 300 * 4000)
+        self.assertLess(took, 30.0)
+        none = self._objects('/world_reload', clouds=False)
+        self.assertEqual([len(o.cloud.data) for o in none], [0] * 300)
+        q = rospy.ServiceProxy('/world_reload/query_objects', QueryObjects)(
+            Point(0, 0, 0.4), 2.0, '', False, True)
+        self.assertTrue(q.success)
+        self.assertEqual([o.cloud.width for o in q.objects], [4000] * len(q.objects))
+        self.assertGreater(len(q.objects), 0)
+
 
 if __name__ == '__main__':
     rospy.init_node('test_world_node', anonymous=True)
