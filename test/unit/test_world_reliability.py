@@ -3,6 +3,7 @@ arguments leave the map unchanged, save/load paths are confined to the map direc
 executes nothing from the files, and a save killed at any moment leaves the old or the new map,
 complete."""
 
+import io
 import json
 import math
 import os
@@ -49,7 +50,8 @@ def test_bad_observations_are_refused_with_the_reason_and_the_map_is_unchanged(w
     nan = np.full((500, 3), np.nan, np.float32)
     inf_score = obs(good, score=float('inf'))
     bad = [obs(nan), obs(np.zeros((0, 3))), obs(good, score=float('nan')), inf_score,
-           obs(good, label=''), obs(np.zeros((7, 4)))]
+           obs(good, label=''), obs(np.zeros((7, 4))), obs(good, label='bad\udcff'),
+           obs(good, label=b'bytes')]
     r = world.update(bad, stamp=3.0)
     assert r.assigned == [None] * len(bad) and not (r.inserted or r.merged)
     text = ' | '.join(r.rejected)
@@ -57,6 +59,7 @@ def test_bad_observations_are_refused_with_the_reason_and_the_map_is_unchanged(w
     assert 'fewer than cleaning.min_points' in text
     assert 'score nan is not a finite number' in text and 'score inf' in text
     assert 'without a label' in text and 'shape (N, 3)' in text
+    assert text.count('not a UTF-8 encodable string') == 2
     assert state(world)[:-1] == before[:-1]          # only the data clock moved
 
 
@@ -91,6 +94,15 @@ def test_odd_labels_are_data_everywhere(world, tmp_path):
     save_map(str(tmp_path / 'm'), world.objects(), next_id=world.next_id)
     back = {o.label for o in load_map(str(tmp_path / 'm'))}
     assert set(ODD_LABELS) <= back
+    from semantic_mapping.ros import markers          # RViz text and colours
+    from semantic_mapping.ros.conversions import make_header, object_to_msg
+    objs = world.get_all()
+    texts = [m.text for m in markers.marker_array(objs, [], make_header(1.0, 'map')).markers
+             if m.text]
+    for lab in ODD_LABELS:
+        assert any(t.startswith(lab + ' #') for t in texts)
+    for o in objs:                                     # and the service messages serialize
+        object_to_msg(o, True).serialize(io.BytesIO())
 
 
 # --------------------------------------------------------------------- service arguments

@@ -66,6 +66,17 @@ def majority_label(votes: Dict[str, LabelVote]) -> str:
     return min(votes.items(), key=lambda kv: (-kv[1].count, -kv[1].max_score, kv[0]))[0]
 
 
+def _utf8(label) -> bool:
+    """True for a str that encodes to UTF-8 (messages, JSON and markers need that)."""
+    if not isinstance(label, str):
+        return False
+    try:
+        label.encode('utf-8')
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
     return a
@@ -415,6 +426,10 @@ class WorldModel:
                 out.append(None)
             elif not rec.label:
                 result.rejected.append('observation without a label')
+                out.append(None)
+            elif not _utf8(rec.label):
+                result.rejected.append('%r: the label is not a UTF-8 encodable string'
+                                       % (rec.label,))
                 out.append(None)
             elif pts.shape[0] < cfg.cleaning.min_points:
                 result.rejected.append('%r: %d points, fewer than cleaning.min_points=%d'
