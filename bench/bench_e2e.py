@@ -12,8 +12,8 @@
   frames of the shared real clip (7-Scenes redkitchen, via ``tools/frames_to_bag``): frames per
   second with and without ``session.run``;
 - the live ROS pipeline (``semantic_mapping.launch``, ground-truth detector, ``use_sim_time``) on
-  a private master while ``rosbag play --clock -r R`` plays the lab recording at R = 0.5, 1, 2, 3
-  (15, 30, 60, 90 Hz): frames mapped per second, frames dropped (played colour frames that never
+  a private master while ``rosbag play --clock -r R`` plays the lab recording at R = 0.5, 0.75, 1,
+  1.5, 2, 3 (15-90 Hz; it stops once more than half the frames are lost): frames mapped per second, frames dropped (played colour frames that never
   reached the world model; per node: detection ``dropped_frames``, mapping
   ``frames_dropped_busy``, world ``dropped``, and what the subscriber queues lost), and the
   highest input rate with zero drops.
@@ -46,7 +46,7 @@ LAB_SECONDS = 10.0
 #: ground-truth instances with fewer visible pixels are left out: ~3 objects per frame in the lab
 MIN_PIXELS_3 = 7000
 KITCHEN_FRAMES = 40
-RATES = (0.5, 1.0, 2.0, 3.0)
+RATES = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
 BAG_HZ = 30.0
 
 
