@@ -279,6 +279,7 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES) -> None:
 
     n_color, end_time, topics = bag_frames(bag)
     sustained = 0.0
+    dropping = False
     with RosSession() as ros:
         os.environ['ROS_MASTER_URI'] = ros.uri
         os.environ['ROS_IP'] = '127.0.0.1'
@@ -340,8 +341,9 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES) -> None:
                         % (rate, hz, got, n_color, t_play, dropped, det_drop, map_drop,
                            world_drop, lost, params['node_cpu_s'], play_cpu,
                            params['stage_median_ms']))
-                    if dropped == 0:
-                        sustained = max(sustained, hz)
+                    if dropped == 0 and not dropping:   # zero drops at this and every lower rate
+                        sustained = hz
+                    dropping = dropping or dropped > 0
                     if play.returncode != 0:
                         log('rosbag play exited with %s; see %s' % (play.returncode,
                                                                     ros.log_path('rosbag_play_%g' % rate)))
