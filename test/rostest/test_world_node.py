@@ -228,6 +228,14 @@ class WorldNodeTest(unittest.TestCase):
             self.assertFalse(res.success, path)
             self.assertEqual(res.n_objects, len(before))
         self.assertEqual(os.listdir(outside), [])          # nothing written out there
+        # a place inside map_dir that cannot be written (a file where a directory must be)
+        with open(os.path.join(self.map_dir, 'blocker'), 'w') as f:
+            f.write('a file')
+        for path in ('blocker', 'blocker/map'):
+            res = save(path)
+            self.assertFalse(res.success, path)
+            self.assertIn('could not save the map', res.message)
+            self.assertIn('previous map there is intact', res.message)
         # a corrupted map inside map_dir: refused with the reason, the map unchanged
         broken = os.path.join(self.map_dir, 'broken')
         os.makedirs(broken, exist_ok=True)
