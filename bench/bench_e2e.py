@@ -287,7 +287,7 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES) -> None:
         rospy.init_node('bench_e2e', anonymous=True, disable_signals=True)
         lis = Listener()
         try:
-            for rate in rates:
+            for rate in sorted(rates):
                 hz = BAG_HZ * rate
                 map_dir = tempfile.mkdtemp(prefix='bench_e2e_map_')
                 launch = ros.launch('semantic_mapping', 'semantic_mapping.launch',
