@@ -397,7 +397,10 @@ class WorldModel:
         cfg = self.cfg
         out: List[Optional[_Obs]] = []
         for rec in observations:
-            t = float(stamp) if stamp is not None else float(rec.stamp)
+            try:
+                t = float(stamp) if stamp is not None else float(rec.stamp)
+            except (TypeError, ValueError):
+                t = math.nan
             raw = np.asarray(rec.points)
             if raw.ndim == 2 and raw.shape[0] > cfg.max_observation_points:
                 result.rejected.append(
@@ -627,7 +630,10 @@ class WorldModel:
                            box=OrientedBox.empty(), votes={}, first_seen=ob.stamp,
                            last_seen=ob.stamp, dynamic=ob.dynamic, frame_id=self.cfg.frame_id)
         self._next_id += 1
-        obj.set_points(ob.points, ob.rec.box, self.cfg.dice_cell)
+        # what set_points(ob.points, ob.rec.box) computes, from the prepared observation:
+        # ob.points is C-contiguous float32, ob.centroid its float64 mean, ob.keys its cells
+        obj.points, obj.keys = _readonly(ob.points), _readonly(ob.keys)
+        obj.box = ob.rec.box if _valid_box(ob.rec.box) else oriented_box(ob.points)
         self._observe(obj, [ob])
         return obj
 
