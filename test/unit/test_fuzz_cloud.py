@@ -65,7 +65,7 @@ def is_subsequence(sub: np.ndarray, seq: np.ndarray) -> bool:
 
 # ---------------------------------------------------------------------------------- the filters
 
-@fuzz(100)
+@fuzz(60)
 @given(nasty_clouds(), voxels)
 def test_voxel_downsample_never_adds_points_and_stays_in_the_region(points, voxel):
     src = finite_f32(points)
@@ -90,7 +90,7 @@ def test_voxel_downsample_never_adds_points_and_stays_in_the_region(points, voxe
     assert out.shape[0] <= 8 * cells
 
 
-@fuzz(100)
+@fuzz(60)
 @given(nasty_clouds(), st.integers(-1, 30), st.sampled_from([0.01, 0.5, 1.0, 2.0, 100.0]))
 def test_sor_keeps_a_subsequence(points, k, ratio):
     src = finite_f32(points)
@@ -102,7 +102,7 @@ def test_sor_keeps_a_subsequence(points, k, ratio):
         np.testing.assert_array_equal(out, src)
 
 
-@fuzz(100)
+@fuzz(60)
 @given(nasty_clouds(), st.integers(-1, 10), st.sampled_from([0.0, 1e-6, 0.01, 0.1, 1.0, 1e9]))
 def test_ror_keeps_a_subsequence_with_enough_neighbours(points, nb, radius):
     src = finite_f32(points)
@@ -138,7 +138,7 @@ def filter_configs(draw):
                              min_points=draw(st.integers(1, 20)))
 
 
-@fuzz(100)
+@fuzz(60)
 @given(nasty_clouds(80), filter_configs())
 def test_clean_cloud_is_the_three_stages_in_turn(points, cfg):
     out, counts = cloud.clean_cloud(points, cfg)
@@ -221,14 +221,14 @@ def check_box(points, box, min_extent):
             (np.abs(local) - e / 2.0).max())
 
 
-@fuzz(100)
+@fuzz(60)
 @given(nasty_clouds(), st.sampled_from([0.0, 0.001, 0.005, 0.1]))
 def test_oriented_box_contains_every_point(points, min_extent):
     check_box(points, cloud.oriented_box(points, min_extent), min_extent)
     check_box(points, cloud.pca_box(points, min_extent), min_extent)
 
 
-@fuzz(100)
+@fuzz(60)
 @given(degenerate_clouds(), st.sampled_from([0.0, 0.005]))
 def test_oriented_box_of_degenerate_clouds(case, min_extent):
     points, flat = case

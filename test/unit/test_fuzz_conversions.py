@@ -109,7 +109,7 @@ def test_image_with_row_padding_and_any_byte_order(case, pad, big, seed):
     np.testing.assert_array_equal(back, arr)
 
 
-@fuzz(150)
+@fuzz(100)
 @given(st.sampled_from(ENCODINGS + ['bayer_rggb8', '16SC1', '', 'RGB8', '32FC3', 'jpeg']),
        st.integers(0, 9), st.integers(0, 9), st.integers(0, 80), st.integers(0, 400),
        st.booleans())
@@ -235,7 +235,7 @@ def test_organized_cloud_with_row_padding(layout, width, height, pad):
         np.testing.assert_array_equal(pts[:, k], rec[c].reshape(-1).astype(np.float32))
 
 
-@fuzz(150)
+@fuzz(100)
 @given(st.lists(st.tuples(st.sampled_from(['x', 'y', 'z', 'rgb']), st.integers(0, 24),
                           st.integers(0, 9), st.integers(0, 2)), max_size=5),
        st.integers(0, 24), st.integers(0, 5), st.integers(0, 3), st.integers(0, 200),

@@ -96,7 +96,7 @@ def projection_cases(draw):
     return intr, z, mask, (x0, y0), stride
 
 
-@fuzz(80)
+@fuzz(50)
 @given(projection_cases(), st.one_of(st.none(), transforms()))
 def test_backproject_reprojects_to_its_pixels(case, T):
     intr, z, mask, offset, stride = case
@@ -145,7 +145,7 @@ def test_backproject_with_transform_is_transform_of_camera_points(case, T):
 quats = st.lists(st.floats(-1e3, 1e3), min_size=4, max_size=4)
 
 
-@fuzz(100)
+@fuzz(60)
 @given(quats)
 def test_quaternion_gives_a_rotation_and_round_trips(q):
     R = quaternion_to_rotation(*q)

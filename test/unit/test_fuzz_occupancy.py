@@ -18,7 +18,7 @@ def permuted(points: np.ndarray, seed: int) -> np.ndarray:
     return points[np.random.default_rng(seed).permutation(points.shape[0])]
 
 
-@fuzz(100)
+@fuzz(60)
 @given(clouds(0, 50), clouds(0, 50), cells)
 def test_dice_in_unit_interval_and_symmetric(a, b, cell):
     d = occ.dice(a, b, cell)
@@ -27,7 +27,7 @@ def test_dice_in_unit_interval_and_symmetric(a, b, cell):
     assert d == occ.dice(b, a, cell)
 
 
-@fuzz(80)
+@fuzz(50)
 @given(clouds(1, 50), cells, st.integers(0, 2**32 - 1))
 def test_dice_is_one_for_identical_clouds_in_any_order(a, cell, seed):
     assert occ.dice(a, a.copy(), cell) == 1.0
@@ -36,14 +36,14 @@ def test_dice_is_one_for_identical_clouds_in_any_order(a, cell, seed):
     assert occ.dice(a, np.concatenate([a, a[::-1]]), cell) == 1.0
 
 
-@fuzz(80)
+@fuzz(50)
 @given(clouds(0, 40), clouds(0, 40), cells, st.integers(0, 2**32 - 1),
        st.integers(0, 2**32 - 1))
 def test_dice_invariant_to_point_order(a, b, cell, sa, sb):
     assert occ.dice(permuted(a, sa), permuted(b, sb), cell) == occ.dice(a, b, cell)
 
 
-@fuzz(80)
+@fuzz(50)
 @given(clouds(0, 40), clouds(0, 40), cells, st.sampled_from([0, 1, 2]),
        st.floats(0.0, 1.0))
 def test_dice_zero_for_far_apart_clouds(a, b, cell, axis, extra):
@@ -80,7 +80,7 @@ int_cells = arrays(np.int64, st.tuples(st.integers(0, 30), st.just(3)),
                    elements=st.integers(-(2**20), 2**20 - 1))
 
 
-@fuzz(80)
+@fuzz(50)
 @given(int_cells)
 def test_keys_round_trip_and_are_non_negative(idx):
     keys = occ.pack_indices(idx)

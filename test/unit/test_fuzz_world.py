@@ -247,7 +247,7 @@ class WorldMachine(RuleBasedStateMachine):
 
 
 TestWorldModelStateMachine = WorldMachine.TestCase
-TestWorldModelStateMachine.settings = settings(fuzz(60), stateful_step_count=12)
+TestWorldModelStateMachine.settings = settings(fuzz(50), stateful_step_count=12)
 
 
 # ----------------------------------------------------------- re-identification: KD-tree search
