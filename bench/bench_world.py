@@ -167,14 +167,22 @@ def bench_updates(records, rng):
 def bench_per_frame(records, world, rng):
     """Frame cost vs objects per frame at 1000 stored (steady state and inserts), and the
     ratio frame(k) / (k x frame(1)): below 1 = sub-linear. The frame sizes take turns (one
-    frame of each per round), so they share the machine's load. (Parameter ``stored_objects``,
+    frame of each per round), so they share the machine's load, and every object is a chair
+    (with mixed sizes the median of 1-object frames is that of a small object, while a
+    10-object frame sums big and small ones: linear work would look super-linear). (Parameter ``stored_objects``,
     not ``stored``, so bench/report.py's plot vs stored takes only :func:`bench_updates`.)"""
     n = len(world)
     for kind, path in (('merge same side', 'merged'), ('insert', 'inserted')):
         runs = {}
+        chairs = np.arange(0, n, len(LABELS))           # one label: objects of one size, so a
+        start = (n // COLUMNS + 2) * COLUMNS             # frame's cost is k x one object's
         for k in PER_FRAME:
-            frames = merge_frames(n, k, rng, FRONT, FRAMES) if path == 'merged' \
-                else insert_frames(n, k, rng, FRAMES + 2)
+            if path == 'merged':
+                frames = [[observation(int(i), rng, FRONT) for i in rng.choice(chairs, k, False)]
+                          for _ in range(FRAMES)]
+            else:
+                frames = [[observation(start + len(LABELS) * (k * j + m), rng, FRONT)
+                           for m in range(k)] for j in range(FRAMES + 2)]
             runs[k] = Frames(world, frames, path, 3e4 if path == 'merged' else 4e4)
         wall = {k: [] for k in PER_FRAME}
         cpu = {k: [] for k in PER_FRAME}
