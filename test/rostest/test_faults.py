@@ -26,6 +26,7 @@ import rostest
 
 from semantic_mapping.ros import reliability
 from semantic_mapping.ros.reliability import Pipeline, WorldClient, fused_into
+from semantic_mapping.ros.session import wait_until_settled
 from semantic_mapping.testing import box_surface
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel, read_map, save_map
@@ -164,7 +165,8 @@ class FaultsTest(unittest.TestCase):
               'three confirmed objects')
         for node in ('/detection', '/mapping'):
             self.pipe.sigkill(node)
-            time.sleep(2.0)                       # frames already on their way arrive
+            # frames already on their way arrive; then nothing may change
+            wait_until_settled(client.snapshot, 20.0, 2.0)
             down = client.snapshot()
             time.sleep(4.0)
             still = client.snapshot()
