@@ -11,9 +11,12 @@ Topics (private names; ``launch/world.launch`` remaps ``~observations`` to ``/ob
 
 Services: ``~remove_objects``, ``~query_objects``, ``~get_all_objects``, ``~clean_up``,
 ``~save_map``, ``~load_map`` (``semantic_mapping/srv``). A bad request (NaN or non-positive
-radius, a path outside ``~map_dir``, a broken map file) is answered with the reason and leaves
-the map unchanged: Query, Save and Load answer ``success: false`` and a message; Remove lists
-unknown IDs in ``not_found``.
+radius, a non-finite centre, a path that resolves outside ``~map_dir`` unless
+``~allow_paths_outside_map_dir``, an unwritable place, a broken map file) is answered with the
+reason and leaves the map unchanged: Query, Save and Load answer ``success: false`` and a
+message; Remove lists unknown IDs in ``not_found``. Bad observations (another frame, clouds
+that do not convert, too few or too many points, NaN scores) are skipped with a throttled
+error or warning and never reach the map.
 
 A clean-up thread runs every ``~cleanup_period`` seconds (wall time; the rules compare
 observation stamps), an autosave thread every ``~autosave_period``, and the map is saved to
