@@ -16,7 +16,7 @@ from semantic_mapping.mapping.config import MappingConfig
 from semantic_mapping.mapping.depth import decode_depth
 from semantic_mapping.mapping.masks import erode_mask
 from semantic_mapping.mapping.pipeline import FrameError, map_frame
-from semantic_mapping.mapping.projection import backproject
+from semantic_mapping.mapping.projection import backproject, project_masked
 from semantic_mapping.cloud import CloudFilterConfig
 from semantic_mapping.types import DetectionFrame, Instance
 
@@ -140,6 +140,33 @@ def test_backproject_with_transform_is_transform_of_camera_points(case, T):
     np.testing.assert_array_equal(backproject(z, mask, intr, offset, stride, np.eye(4)), cam)
 
 
+@st.composite
+def raw_crops(draw):
+    """A raw depth crop (uint16 or float32 with every kind of invalid value), its mask,
+    intrinsics, offset and stride, and a depth scale and valid range."""
+    intr = draw(intrinsics())
+    h, w = draw(st.integers(0, intr.height)), draw(st.integers(0, intr.width))
+    offset = (draw(st.integers(0, intr.width - w)), draw(st.integers(0, intr.height - h)))
+    depth = draw(depth_images(h, w)) if h and w else np.zeros((h, w), draw(
+        st.sampled_from([np.uint16, np.float32])))
+    mask = draw(arrays(np.bool_, (h, w)))
+    lo = draw(st.sampled_from([0.0, 0.1, 1.0]))
+    return (intr, depth, mask, offset, draw(st.integers(1, 4)),
+            draw(st.sampled_from([0.001, 0.0002, 1.0])), lo, lo + draw(st.sampled_from(
+                [0.5, 6.0, float('inf')])))
+
+
+@fuzz(60)
+@given(raw_crops(), st.one_of(st.none(), transforms()))
+def test_project_masked_equals_decode_then_backproject(case, T):
+    """The mapping's fast path gives the same points in the same order as the two-step one."""
+    intr, depth, mask, offset, stride, scale, lo, hi = case
+    fast = project_masked(depth, mask, intr, offset, stride, scale, lo, hi, T)
+    ref = backproject(decode_depth(depth, scale, lo, hi), mask, intr, offset, stride, T)
+    assert fast.dtype == ref.dtype == np.float32
+    np.testing.assert_array_equal(fast, ref)
+
+
 # --------------------------------------------------------------------------------- quaternions
 
 quats = st.lists(st.floats(-1e3, 1e3), min_size=4, max_size=4)
@@ -208,7 +235,8 @@ def frames(draw):
                               st.just(np.zeros((h, w), bool))))
         instances.append(Instance(class_id=draw(st.integers(-1, 79)),
                                   label=draw(st.sampled_from(['chair', 'cup', 'person'])),
-                                  score=draw(st.floats(0.0, 1.0)), box=(x, y, w, h), mask=mask,
+                                  score=draw(st.one_of(st.floats(0.0, 1.0), st.sampled_from(
+                                      [np.nan, np.inf, -np.inf]))), box=(x, y, w, h), mask=mask,
                                   track_id=draw(st.integers(-1, 5))))
     return DetectionFrame(stamp=draw(st.floats(0.0, 1e6)), frame_id='camera',
                           instances=instances, depth=depth, intrinsics=intr), scale
@@ -216,10 +244,13 @@ def frames(draw):
 
 @fuzz(40)
 @given(frames(), transforms(), st.integers(0, 5), st.integers(1, 3),
-       st.sampled_from(['minimal', 'pca', 'none']), st.integers(1, 8))
-def test_map_frame_never_raises_on_fitting_input(frame, T, kernel, stride, box, min_points):
+       st.sampled_from(['minimal', 'pca', 'none']), st.integers(1, 8), st.integers(0, 3),
+       st.sampled_from([0.0, 0.5]))
+def test_map_frame_never_raises_on_fitting_input(frame, T, kernel, stride, box, min_points,
+                                                 cap, min_score):
     frame, scale = frame
     cfg = MappingConfig(erosion_kernel=kernel, pixel_stride=stride, box=box, min_depth=0.0,
+                        max_detections=cap, min_score=min_score,
                         max_depth=100.0, depth_scale=scale,
                         cloud=CloudFilterConfig(voxel_size=0.05, sor_nb_neighbors=5,
                                                 ror_nb_points=2, ror_radius=0.2,
@@ -229,12 +260,23 @@ def test_map_frame_never_raises_on_fitting_input(frame, T, kernel, stride, box, 
         event('detection: %s' % (r.reason or 'kept'))
     assert len(result.instances) == len(frame.instances)
     assert len(result.objects) == sum(r.obj is not None for r in result.instances)
+    n_many = sum(r.reason == 'too_many' for r in result.instances)
+    assert n_many == (max(0, len(frame.instances) - cap) if cap else 0)
+    if n_many:     # the highest-scored ones are mapped (NaN counts as lowest)
+        key = [s if np.isfinite(s) else -np.inf for s in (i.score for i in frame.instances)]
+        worst_mapped = min(k for k, r in zip(key, result.instances) if r.reason != 'too_many')
+        best_skipped = max(k for k, r in zip(key, result.instances) if r.reason == 'too_many')
+        assert worst_mapped >= best_skipped
     for inst, r in zip(frame.instances, result.instances):
         c = r.counts
         assert c['mask'] == int(np.count_nonzero(inst.mask))
         if r.obj is None:
-            assert r.reason in ('low_score', 'too_few_points')
+            assert r.reason in ('low_score', 'bad_score', 'too_many', 'too_few_points')
+            assert (r.reason == 'bad_score') == (not np.isfinite(inst.score)) or \
+                r.reason == 'too_many'
+            assert r.reason != 'low_score' or inst.score < min_score
             continue
+        assert np.isfinite(inst.score) and inst.score >= min_score
         # each stage only removes points
         assert c['mask'] >= c['eroded'] >= c['projected'] >= c['finite'] >= c['voxel'] \
             >= c['sor'] >= c['ror'] == r.obj.points.shape[0] >= min_points
