@@ -77,8 +77,11 @@ def test_erode_mask_only_removes_pixels(mask, kernel, iterations, transpose):
     if kernel <= 1 or iterations <= 0:
         np.testing.assert_array_equal(out, mask)
     elif mask.size:
-        assert not out[0, :].any() and not out[-1, :].any()      # border counts as background
-        assert not out[:, 0].any() and not out[:, -1].any()
+        # the border counts as background: an odd kernel (centred) clears every border row and
+        # column; OpenCV anchors an even kernel at k // 2, so it clears the top and left ones
+        assert not out[0, :].any() and not out[:, 0].any()
+        if kernel % 2:
+            assert not out[-1, :].any() and not out[:, -1].any()
 
 
 # ---------------------------------------------------------------------------------- projection
