@@ -15,12 +15,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import event, given, note, settings
+from hypothesis import assume, event, given, note, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from fuzz_common import fuzz
-from semantic_mapping import testing
+from semantic_mapping import occupancy, testing
 from semantic_mapping.cloud import CloudFilterConfig
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel
@@ -364,3 +364,33 @@ def test_update_accepts_any_cloud(frames, cfg):
         check_object(o)
     model.query((0.0, 0.0, 0.0), 1e9)
     model.clean_up(1e9)
+
+
+@fuzz(50)
+@given(st.integers(0, 2**16), st.floats(0.0, 0.25), st.floats(0.05, 1.0), st.booleans(),
+       st.sampled_from([0.1, 0.2, 0.3]))
+def test_reidentification_follows_algorithm_3(seed, shift, keep, same_label, thr):
+    """Plain Dice (thesis): a view matches the object when the Dice of their occupancy grids
+    exceeds thr (same label) or 2 thr (another label) and the centroids are within
+    search_radius; otherwise it is a new object."""
+    cfg = WorldConfig(dice_mode='global', track_gap=0.0, fuse_fragments=False, dice_threshold=thr)
+    rng = np.random.default_rng(seed)
+    a = testing.box_surface(rng.uniform(-2, 2, 3), rng.uniform(0.2, 0.6, 3), step=0.03,
+                            noise=0.002, rng=rng)
+    b = a[rng.random(a.shape[0]) < keep] + (rng.normal(size=3) * shift).astype(np.float32)
+    assume(b.shape[0] >= cfg.cleaning.min_points)
+    model = WorldModel(cfg)
+    first = model.update([ObjectRecord(label='chair', class_id=1, score=0.9, points=a,
+                                       centroid=np.zeros(3), box=OrientedBox.empty())], 1.0)
+    stored = model.objects()[0]
+    d = occupancy.dice(stored.points, b, cfg.dice_cell)
+    need = thr if same_label else 2 * thr
+    assume(abs(d - need) > 1e-9)
+    near = np.linalg.norm(b.astype(np.float64).mean(axis=0) - stored.centroid) <= cfg.search_radius
+    res = model.update([ObjectRecord(label='chair' if same_label else 'cup', class_id=2, score=0.5,
+                                     points=b, centroid=np.zeros(3), box=OrientedBox.empty())], 2.0)
+    event('matched' if res.inserted == [] else 'new object')
+    if d > need and near:
+        assert res.assigned == first.inserted, 'Dice %.3f > %.3f but not matched' % (d, need)
+    else:
+        assert len(res.inserted) == 1, 'Dice %.3f <= %.3f but matched' % (d, need)
