@@ -14,6 +14,10 @@ with roslaunch, and a simulator bag recorded once into ``stress/out/cache/``):
   (psutil) is sampled every second. Checks: the RSS levels off after the first loop (growth
   between the first and the second half of the rest at most max(20 MiB, 5 %)), no exception
   in any node log. Reports the curve (``stress/out/rss.png``) and figures.
+- ``fuzz``: the hypothesis fuzz tests of the core (``test/unit/test_fuzz_*.py``) with the
+  ``stress`` profile: new random examples every run, each test's example count times
+  ``--fuzz-scale``. Check: pytest passes (a failure prints hypothesis' minimal example and a
+  ``@reproduce_failure`` blob).
 - ``kills``: the world node, autosaving every 2 s, SIGKILLed right after an autosave and
   restarted, several times during one lab replay. Checks: each restart reloads every object of
   the saved map, no object confirmed before the autosave is missing from it, IDs created after
@@ -85,6 +89,20 @@ class Stress:
                  if p not in self._log_seen]
         self._log_seen.update(found)
         return found
+
+    # ----------------------------------------------------------------------------- fuzz
+    def fuzz(self) -> None:
+        import glob
+        import subprocess
+        res = self.results.setdefault('fuzz', {})
+        files = sorted(glob.glob(os.path.join(ROOT, 'test', 'unit', 'test_fuzz_*.py')))
+        env = dict(os.environ, HYPOTHESIS_PROFILE='stress', FUZZ_SCALE=str(self.args.fuzz_scale))
+        proc = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider']
+                              + files, cwd=ROOT, env=env)
+        res.update(files=len(files), scale=self.args.fuzz_scale, returncode=proc.returncode)
+        self.check('fuzz', proc.returncode == 0,
+                   'the fuzz tests pass with the stress profile (x%d examples)'
+                   % self.args.fuzz_scale)
 
     # ----------------------------------------------------------------------------- load
     def load(self) -> None:
@@ -368,7 +386,10 @@ def reliability_read_map(map_dir: str) -> Dict[int, dict]:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument('--parts', default='load,replay,kills', help='comma-separated parts to run')
+    ap.add_argument('--parts', default='load,replay,kills,fuzz',
+                    help='comma-separated parts to run')
+    ap.add_argument('--fuzz-scale', type=int, default=10,
+                    help='fuzz part: multiplies each fuzz test\'s CI example count')
     ap.add_argument('--clients', type=int, default=4, help='load clients')
     ap.add_argument('--load-seconds', type=float, default=60.0, help='load duration per client')
     ap.add_argument('--replay-seconds', type=float, default=300.0, help='warehouse replay length')
@@ -379,7 +400,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument('--keep-logs', action='store_true', help='keep ROS_HOME and the node logs')
     args = ap.parse_args(argv)
     parts = [p.strip() for p in args.parts.split(',') if p.strip()]
-    unknown = set(parts) - {'load', 'replay', 'kills'}
+    unknown = set(parts) - {'load', 'replay', 'kills', 'fuzz'}
     if unknown:
         ap.error('unknown parts: %s' % ', '.join(sorted(unknown)))
     os.makedirs(OUT, exist_ok=True)
