@@ -101,8 +101,23 @@ def _to_o3d(points: np.ndarray) -> o3d.geometry.PointCloud:
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.astype(np.float64)))
 
 
-def _from_o3d(cloud: o3d.geometry.PointCloud) -> np.ndarray:
-    return np.asarray(cloud.points, dtype=np.float32).reshape(-1, 3)
+#: Open3D indexes voxels with an int: a grid wider than this many voxels raises "voxel_size is
+#: too small" (PointCloud::VoxelDownSample); such a cloud is voxelized in numpy instead.
+_O3D_MAX_VOXELS = 2147483647.0
+
+
+def _voxel_centroids64(pts: np.ndarray, voxel: float) -> np.ndarray:
+    """Open3D's ``voxel_down_sample`` of finite (N >= 2, 3) float32 points as (M, 3) float64;
+    the same grid (anchored half a voxel below the minimum) in numpy when it is too wide for
+    Open3D (e.g. a stray point kilometres away)."""
+    lo, hi = pts.min(axis=0).astype(np.float64), pts.max(axis=0).astype(np.float64)
+    if float((hi - lo).max()) + voxel <= voxel * _O3D_MAX_VOXELS:
+        return np.asarray(_to_o3d(pts).voxel_down_sample(voxel).points)
+    p = pts.astype(np.float64)
+    _, inv = np.unique(np.floor((p - (lo - 0.5 * voxel)) / voxel), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    n = np.bincount(inv).astype(np.float64)
+    return np.stack([np.bincount(inv, weights=p[:, k]) / n for k in range(3)], axis=1)
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -120,7 +135,7 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     pts = as_points(points)
     if voxel <= 0.0 or pts.shape[0] <= 1:
         return pts
-    return _from_o3d(_to_o3d(pts).voxel_down_sample(float(voxel)))
+    return _voxel_centroids64(pts, float(voxel)).astype(np.float32)
 
 
 def _knn(pts: np.ndarray, k: int) -> Tuple[cKDTree, np.ndarray, np.ndarray]:
@@ -233,7 +248,7 @@ def clean_cloud(points: np.ndarray, cfg: CloudFilterConfig) -> Tuple[np.ndarray,
     counts['finite'] = n
     p64: Optional[np.ndarray] = None  # float64 points after voxelization
     if n >= cfg.min_points and cfg.voxel_size > 0.0 and n > 1:
-        p64 = np.asarray(_to_o3d(pts).voxel_down_sample(float(cfg.voxel_size)).points)
+        p64 = _voxel_centroids64(pts, float(cfg.voxel_size))
         n = int(p64.shape[0])
     counts['voxel'] = n
     do_ror = cfg.ror_nb_points > 0 and cfg.ror_radius > 0.0
