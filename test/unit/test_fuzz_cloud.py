@@ -13,7 +13,7 @@ Settings: ``fuzz_common``.
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -65,7 +65,12 @@ def is_subsequence(sub: np.ndarray, seq: np.ndarray) -> bool:
 
 # ---------------------------------------------------------------------------------- the filters
 
+WIDE = np.array([[1e7, 0.0, 0.0], [0.0, 0.0, 0.0]])    # wider than Open3D's int voxel grid
+
+
 @fuzz(60)
+@example(points=WIDE, voxel=0.001)
+@example(points=np.array([[7e7, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]), voxel=0.03)
 @given(nasty_clouds(), voxels)
 def test_voxel_downsample_never_adds_points_and_stays_in_the_region(points, voxel):
     src = finite_f32(points)
@@ -139,6 +144,8 @@ def filter_configs(draw):
 
 
 @fuzz(60)
+@example(points=WIDE, cfg=CloudFilterConfig(voxel_size=0.001, sor_nb_neighbors=0, ror_nb_points=0,
+                                            min_points=1))
 @given(nasty_clouds(80), filter_configs())
 def test_clean_cloud_is_the_three_stages_in_turn(points, cfg):
     out, counts = cloud.clean_cloud(points, cfg)
