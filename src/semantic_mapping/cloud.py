@@ -110,10 +110,13 @@ def _voxel_centroids64(pts: np.ndarray, voxel: float) -> np.ndarray:
     """Open3D's ``voxel_down_sample`` of finite (N >= 2, 3) float32 points as (M, 3) float64;
     the same grid (anchored half a voxel below the minimum) in numpy when it is too wide for
     Open3D (e.g. a stray point kilometres away)."""
-    lo, hi = pts.min(axis=0).astype(np.float64), pts.max(axis=0).astype(np.float64)
-    if float((hi - lo).max()) + voxel <= voxel * _O3D_MAX_VOXELS:
+    # the overall range bounds every axis' range (and is much cheaper to reduce)
+    if float(pts.max()) - float(pts.min()) + voxel <= voxel * _O3D_MAX_VOXELS:
         return np.asarray(_to_o3d(pts).voxel_down_sample(voxel).points)
     p = pts.astype(np.float64)
+    lo = p.min(axis=0)
+    if float((p.max(axis=0) - lo).max()) + voxel <= voxel * _O3D_MAX_VOXELS:
+        return np.asarray(_to_o3d(pts).voxel_down_sample(voxel).points)
     _, inv = np.unique(np.floor((p - (lo - 0.5 * voxel)) / voxel), axis=0, return_inverse=True)
     inv = inv.reshape(-1)
     n = np.bincount(inv).astype(np.float64)
