@@ -15,8 +15,10 @@ def erode_mask(mask: np.ndarray, kernel_size: int, iterations: int = 1) -> np.nd
 
     Args:
         mask: (h, w) bool (or 0/non-zero).
-        kernel_size: kernel side, pixels; a pixel survives when its whole
-            ``kernel_size // 2``-neighbourhood is in the mask.
+        kernel_size: kernel side, pixels. With an odd size a pixel survives when its whole
+            ``kernel_size // 2``-neighbourhood is in the mask; an even size is anchored (as in
+            OpenCV) at ``kernel_size // 2``, so it reaches one pixel further up and left than
+            down and right (use odd sizes; the default, 5, is).
         iterations: repetitions.
 
     Returns:
