@@ -30,7 +30,7 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Sequence
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')   # as the nodes and tools run Open3D
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -274,12 +274,33 @@ def bag_frames(bag: str):
             if t in info]
 
 
-def live(bag: str, records: List[Dict[str, Any]], rates=RATES) -> None:
+def live_config_dir(min_pixels: int) -> str:
+    """A copy of config/ whose detection.yaml leaves out ground-truth instances of fewer than
+    ``min_pixels`` visible pixels (the launch files' config_dir arg points at it)."""
+    import shutil
+    import yaml
+    d = tempfile.mkdtemp(prefix='bench_e2e_config_')
+    src = os.path.join(ROOT, 'config')
+    for name in os.listdir(src):
+        shutil.copy(os.path.join(src, name), d)
+    path = os.path.join(d, 'detection.yaml')
+    with open(path) as f:
+        det = yaml.safe_load(f)
+    det['ground_truth']['min_pixels'] = int(min_pixels)
+    with open(path, 'w') as f:
+        yaml.safe_dump(det, f)
+    return d
+
+
+def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
+         variants: Sequence[Optional[int]] = (None, MIN_PIXELS_3)) -> None:
+    """The live graph at each ``rosbag play`` rate, for each of ``variants`` (one rospy
+    session for all: rospy cannot start twice in a process): None = every ground-truth
+    instance (records ``live ...``), a number = instances with fewer visible pixels left out
+    (``live ~3 objects per frame: ...``)."""
     from semantic_mapping.ros.session import RosSession, wait_until_settled
 
     n_color, end_time, topics = bag_frames(bag)
-    sustained = 0.0
-    dropping = False
     with RosSession() as ros:
         os.environ['ROS_MASTER_URI'] = ros.uri
         os.environ['ROS_IP'] = '127.0.0.1'
@@ -287,74 +308,82 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES) -> None:
         rospy.init_node('bench_e2e', anonymous=True, disable_signals=True)
         lis = Listener()
         try:
-            for rate in sorted(rates):
-                hz = BAG_HZ * rate
-                map_dir = tempfile.mkdtemp(prefix='bench_e2e_map_')
-                launch = ros.launch('semantic_mapping', 'semantic_mapping.launch',
-                                    ['use_sim_time:=true', 'backend:=ground_truth',
-                                     'map_dir:=%s' % map_dir], log_name='roslaunch_%g' % rate)
-                try:
-                    ros.wait_for_nodes(['/detection', '/mapping', '/world'], timeout=120)
-                    _wait_subscribed(ros, {'/detection_results': '/mapping', '/objects': '/world'})
-                    lis.reset()
-                    cpu0 = node_cpu(launch.pid)
-                    t0 = time.monotonic()
-                    play = ros.popen(['rosbag', 'play', '--clock', '-q', '--wait-for-subscribers',
-                                      '-r', str(rate), bag, '--topics'] + topics,
-                                     log_name='rosbag_play_%g' % rate)
-                    play_cpu = wait_cpu(play, LAB_SECONDS / rate * 3 + 60)
-                    t_play = time.monotonic() - t0
-                    # keep the sim clock going (diagnostics and workers run on it) until the
-                    # world node has taken every frame that is still on its way
-                    t_sim = [end_time]
+            for min_pixels in variants:
+                prefix = 'live ~3 objects per frame:' if min_pixels else 'live'
+                extra = ['config_dir:=%s' % live_config_dir(min_pixels)] if min_pixels else []
+                sustained = 0.0
+                dropping = False
+                for rate in sorted(rates):
+                    hz = BAG_HZ * rate
+                    map_dir = tempfile.mkdtemp(prefix='bench_e2e_map_')
+                    launch = ros.launch('semantic_mapping', 'semantic_mapping.launch',
+                                        ['use_sim_time:=true', 'backend:=ground_truth',
+                                         'map_dir:=%s' % map_dir] + extra,
+                                        log_name='roslaunch_%g_%s' % (rate, min_pixels or 'all'))
+                    try:
+                        ros.wait_for_nodes(['/detection', '/mapping', '/world'], timeout=120)
+                        _wait_subscribed(ros, {'/detection_results': '/mapping', '/objects': '/world'})
+                        lis.reset()
+                        cpu0 = node_cpu(launch.pid)
+                        t0 = time.monotonic()
+                        play = ros.popen(['rosbag', 'play', '--clock', '-q', '--wait-for-subscribers',
+                                          '-r', str(rate), bag, '--topics'] + topics,
+                                         log_name='rosbag_play_%g_%s' % (rate, min_pixels or 'all'))
+                        play_cpu = wait_cpu(play, LAB_SECONDS / rate * 3 + 60)
+                        t_play = time.monotonic() - t0
+                        # keep the sim clock going (diagnostics and workers run on it) until the
+                        # world node has taken every frame that is still on its way
+                        t_sim = [end_time]
 
-                    def poll():
-                        t_sim[0] += 0.1
-                        lis.tick_clock(t_sim[0])
-                        return (lis.objects, lis.counter('/world', 'frames'))
-                    wait_until_settled(poll, timeout=20.0, quiet=2.0, interval=0.1)
-                    cpu1 = node_cpu(launch.pid)
-                    world = lis.counter('/world', 'frames')
-                    mapped = lis.objects
-                    det_drop = lis.counter('/detection', 'dropped_frames')
-                    map_drop = lis.counter('/mapping', 'frames_dropped_busy')
-                    world_drop = lis.counter('/world', 'dropped')
-                    got = world if world else mapped
-                    dropped = max(n_color - got, 0)
-                    lost = max(dropped - det_drop - map_drop - world_drop, 0)
-                    params = {'input_hz': hz, 'play_rate': rate, 'frames_played': n_color,
-                              'played_in_s': round(t_play, 2), 'objects_messages': mapped,
-                              'world_frames': world, 'detection_dropped': det_drop,
-                              'mapping_dropped_busy': map_drop, 'world_dropped': world_drop,
-                              'lost_in_queues': lost,
-                              'node_cpu_s': dict((k, round(cpu1[k] - cpu0.get(k, 0.0), 2))
-                                                 for k in cpu1),
-                              'rosbag_play_cpu_s': round(play_cpu, 2),
-                              'stage_median_ms': lis.medians()}
-                    records.append(record('live mapped rate, input %g Hz' % hz, 'frames/s',
-                                          [got / max(t_play, 1e-9)], **params))
-                    records.append(record('live dropped frames, input %g Hz' % hz, 'frames',
-                                          [dropped], **params))
-                    log('live -r %g (%g Hz): %d of %d frames reached the world node in %.1f s; '
-                        'dropped %d (detection %d, mapping %d, world %d, queues %d); CPU s: nodes '
-                        '%s, rosbag play %.1f; stage medians ms %s'
-                        % (rate, hz, got, n_color, t_play, dropped, det_drop, map_drop,
-                           world_drop, lost, params['node_cpu_s'], play_cpu,
-                           params['stage_median_ms']))
-                    if dropped == 0 and not dropping:   # zero drops at this and every lower rate
-                        sustained = hz
-                    dropping = dropping or dropped > 0
-                    if play.returncode != 0:
-                        log('rosbag play exited with %s; see %s' % (play.returncode,
-                                                                    ros.log_path('rosbag_play_%g' % rate)))
-                finally:
-                    ros.stop(launch)
-                if dropped > n_color // 2:
-                    break
+                        def poll():
+                            t_sim[0] += 0.1
+                            lis.tick_clock(t_sim[0])
+                            return (lis.objects, lis.counter('/world', 'frames'))
+                        wait_until_settled(poll, timeout=20.0, quiet=2.0, interval=0.1)
+                        cpu1 = node_cpu(launch.pid)
+                        world = lis.counter('/world', 'frames')
+                        mapped = lis.objects
+                        det_drop = lis.counter('/detection', 'dropped_frames')
+                        map_drop = lis.counter('/mapping', 'frames_dropped_busy')
+                        world_drop = lis.counter('/world', 'dropped')
+                        got = world if world else mapped
+                        dropped = max(n_color - got, 0)
+                        lost = max(dropped - det_drop - map_drop - world_drop, 0)
+                        params = {'input_hz': hz, 'play_rate': rate, 'frames_played': n_color,
+                                  'played_in_s': round(t_play, 2), 'objects_messages': mapped,
+                                  'world_frames': world, 'detection_dropped': det_drop,
+                                  'mapping_dropped_busy': map_drop, 'world_dropped': world_drop,
+                                  'lost_in_queues': lost,
+                                  'node_cpu_s': dict((k, round(cpu1[k] - cpu0.get(k, 0.0), 2))
+                                                     for k in cpu1),
+                                  'rosbag_play_cpu_s': round(play_cpu, 2),
+                                  'stage_median_ms': lis.medians()}
+                        params['min_pixels'] = min_pixels or 1
+                        records.append(record('%s mapped rate, input %g Hz' % (prefix, hz),
+                                              'frames/s', [got / max(t_play, 1e-9)], **params))
+                        records.append(record('%s dropped frames, input %g Hz' % (prefix, hz),
+                                              'frames', [dropped], **params))
+                        log('%s -r %g (%g Hz): %d of %d frames reached the world node in %.1f s; '
+                            'dropped %d (detection %d, mapping %d, world %d, queues %d); CPU s: nodes '
+                            '%s, rosbag play %.1f; stage medians ms %s'
+                            % (prefix, rate, hz, got, n_color, t_play, dropped, det_drop, map_drop,
+                               world_drop, lost, params['node_cpu_s'], play_cpu,
+                               params['stage_median_ms']))
+                        if dropped == 0 and not dropping:   # zero drops at this and every lower rate
+                            sustained = hz
+                        dropping = dropping or dropped > 0
+                        if play.returncode != 0:
+                            log('rosbag play exited with %s; see %s' % (play.returncode,
+                                                                        ros.log_path('rosbag_play_%g_%s' % (rate, min_pixels or 'all'))))
+                    finally:
+                        ros.stop(launch)
+                    if dropped > n_color // 2:
+                        break
+                records.append(record('%s sustained rate (zero drops)' % prefix, 'Hz',
+                                      [sustained], rates=list(rates), detector='ground_truth',
+                                      bag=os.path.basename(bag), min_pixels=min_pixels or 1))
         finally:
             rospy.signal_shutdown('bench done')
-    records.append(record('live sustained rate (zero drops)', 'Hz', [sustained],
-                          rates=list(rates), detector='ground_truth', bag=os.path.basename(bag)))
 
 
 def _wait_subscribed(ros, wanted: Dict[str, str], timeout: float = 60.0) -> None:

@@ -78,11 +78,19 @@ GOALS: List[Goal] = [
     Goal('Offline mapper, ONNX detector, real clip: outside session.run', 'bench_e2e',
          r'^offline redkitchen.*: frames/s outside session\.run$', None, '',
          '11 FPS at ~2 objects per frame'),
-    Goal('Live pipeline at 30 Hz (rosbag play -r 1), ground-truth detector: frames dropped',
+    Goal('Live pipeline at 30 Hz (rosbag play -r 1), ground-truth detector, every object: '
+         'frames dropped',
          'bench_e2e', r'^live dropped frames', 0.0, '==', '11 FPS (no drop figure)',
          {'play_rate': 1.0}, 'frames'),
-    Goal('Live pipeline: highest input rate kept up with, zero drops', 'bench_e2e',
+    Goal('Live pipeline, every object (~9 per frame): highest input rate kept up with, zero drops',
+         'bench_e2e',
          r'^live sustained rate', 30.0, '>=', '11 FPS', unit='Hz'),
+    Goal('Live pipeline at 30 Hz, ground-truth detector, ~3 objects per frame: frames dropped',
+         'bench_e2e', r'^live ~3 objects per frame: dropped frames', 0.0, '==',
+         '11 FPS at ~2 objects per frame', {'play_rate': 1.0}, 'frames'),
+    Goal('Live pipeline, ~3 objects per frame: highest input rate kept up with, zero drops',
+         'bench_e2e', r'^live ~3 objects per frame: sustained rate', 30.0, '>=',
+         '11 FPS at ~2 objects per frame', unit='Hz'),
 ]
 
 
@@ -314,10 +322,10 @@ PLOTS: List[PlotSpec] = [
              'bench_world', 'objects_per_frame', 'ms', r'^(world )?update per frame.*objects per frame',
              'objects per frame'),
     PlotSpec('live_rate.png', 'Live pipeline: frames mapped per second vs input rate',
-             'bench_e2e', 'input_hz', 'frames/s', r'^live mapped rate', 'input rate (Hz)',
+             'bench_e2e', 'input_hz', 'frames/s', r'^live (~3 objects per frame: )?mapped rate', 'input rate (Hz)',
              diagonal=True),
     PlotSpec('live_drops.png', 'Live pipeline: frames dropped vs input rate', 'bench_e2e',
-             'input_hz', 'frames', r'^live dropped frames', 'input rate (Hz)'),
+             'input_hz', 'frames', r'^live (~3 objects per frame: )?dropped frames', 'input rate (Hz)'),
 ]
 
 
