@@ -12,7 +12,6 @@ import argparse
 import glob
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -23,6 +22,7 @@ sys.path.insert(0, os.path.dirname(here))
 
 from bench import report  # noqa: E402
 from bench.common import OUT_DIR  # noqa: E402
+from semantic_mapping.ros.session import end_process_group  # noqa: E402
 
 #: seconds each script may run (the whole suite stays under 15 minutes on the dev machine)
 LIMITS = {'bench_e2e': 420.0}
@@ -59,17 +59,7 @@ def run_script(name: str, limit: float) -> dict:
         except subprocess.TimeoutExpired:
             status = 'timeout'
             # SIGINT first: the script's context managers end what it started (ROS sessions)
-            for sig, wait in ((signal.SIGINT, 30.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-                try:
-                    os.killpg(p.pid, sig)
-                except ProcessLookupError:
-                    break
-                try:
-                    p.wait(wait)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
-            rc = p.returncode
+            rc = end_process_group(p, int_timeout=30.0, term_timeout=5.0)
         reader.join(5.0)
     seconds = time.monotonic() - t0
     if status == 'ok' and rc != 0:

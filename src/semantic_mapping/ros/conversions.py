@@ -398,14 +398,21 @@ def frame_to_msg(frame: DetectionFrame, seq: int = 0) -> DetectionArray:
     return msg
 
 
-def msg_to_frame(msg: DetectionArray) -> DetectionFrame:
-    """A DetectionFrame from a DetectionArray. Raises ConversionError on malformed content."""
+def _frame_depth(msg: DetectionArray) -> Tuple[CameraIntrinsics, np.ndarray]:
+    """(intrinsics, depth) of a DetectionArray; ConversionError when either is unusable or
+    their sizes differ."""
     intr = intrinsics_from_camera_info(msg.camera_info)
     depth = image_to_depth(msg.depth)
     if depth.shape != (intr.height, intr.width):
         raise ConversionError('depth image is %dx%d but camera_info says %dx%d; depth must be '
                               'registered to the colour image (e.g. aligned_depth_to_color)'
                               % (depth.shape[1], depth.shape[0], intr.width, intr.height))
+    return intr, depth
+
+
+def msg_to_frame(msg: DetectionArray) -> DetectionFrame:
+    """A DetectionFrame from a DetectionArray. Raises ConversionError on malformed content."""
+    intr, depth = _frame_depth(msg)
     return DetectionFrame(stamp=stamp_to_sec(msg.header.stamp), frame_id=msg.header.frame_id,
                           instances=[msg_to_instance(d) for d in msg.detections], depth=depth,
                           intrinsics=intr)
@@ -463,12 +470,7 @@ def msg_to_frame_skipping(msg: DetectionArray) -> Tuple[DetectionFrame, List[Tup
     Raises:
         ConversionError: unusable camera_info or depth image, or their sizes differ.
     """
-    intr = intrinsics_from_camera_info(msg.camera_info)
-    depth = image_to_depth(msg.depth)
-    if depth.shape != (intr.height, intr.width):
-        raise ConversionError('depth image is %dx%d but camera_info says %dx%d; depth must be '
-                              'registered to the colour image (e.g. aligned_depth_to_color)'
-                              % (depth.shape[1], depth.shape[0], intr.width, intr.height))
+    intr, depth = _frame_depth(msg)
     instances: List[Instance] = []
     skipped: List[Tuple[int, str]] = []
     for i, det in enumerate(msg.detections):

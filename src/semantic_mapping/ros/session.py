@@ -46,6 +46,31 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+
+def end_process_group(p: subprocess.Popen, int_timeout: float = 10.0,
+                      term_timeout: float = 3.0) -> Optional[int]:
+    """End the process group led by ``p`` (started with ``start_new_session=True``): SIGINT
+    (its handlers end what it started), then SIGTERM, then SIGKILL, waiting ``int_timeout`` /
+    ``term_timeout`` / 3 s between them; then SIGKILL for anything left in the group (e.g. the
+    nodes of a roslaunch that died). Returns ``p``'s exit status."""
+    for sig, wait in ((signal.SIGINT, int_timeout), (signal.SIGTERM, term_timeout),
+                      (signal.SIGKILL, 3.0)):
+        if p.poll() is not None:
+            break
+        try:
+            os.killpg(p.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            p.wait(wait)
+        except subprocess.TimeoutExpired:
+            continue
+    try:
+        os.killpg(p.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    return p.returncode
+
 class RosSession:
     """A ROS master on a free port and the processes started against it.
 
@@ -133,21 +158,7 @@ class RosSession:
 
     def stop(self, p: subprocess.Popen, timeout: float = 10.0) -> Optional[int]:
         """End a process group: SIGINT, then SIGTERM, then SIGKILL."""
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            if p.poll() is not None:
-                break
-            try:
-                os.killpg(p.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                p.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        try:  # children left in the group (e.g. nodes of a roslaunch that died)
-            os.killpg(p.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
+        end_process_group(p, timeout)
         if p.stdout is not None and not isinstance(p.stdout, int):
             try:
                 p.stdout.close()
