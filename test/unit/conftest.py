@@ -25,3 +25,13 @@ def require_shared(*parts: str) -> str:
             pytest.fail('shared test data missing: %s (set SEMANTIC_MAPPING_SHARED)' % path)
         pytest.skip('shared test data not found: %s' % path)
     return path
+
+
+@pytest.fixture
+def wall_rostime():
+    """rospy.Time.now() without a node (wall time), restored afterwards."""
+    import rospy.rostime
+    before = rospy.rostime.is_rostime_initialized()
+    rospy.rostime.set_rostime_initialized(True)
+    yield
+    rospy.rostime.set_rostime_initialized(before)

@@ -269,15 +269,6 @@ def test_zero_stamp_is_refused():
     assert_still_maps(proc)
 
 
-@pytest.fixture
-def wall_rostime():
-    import rospy.rostime
-    before = rospy.rostime.is_rostime_initialized()
-    rospy.rostime.set_rostime_initialized(True)
-    yield
-    rospy.rostime.set_rostime_initialized(before)
-
-
 def test_stale_and_future_stamps_are_dropped_with_a_hint(wall_rostime):
     now = rospy.Time.now().to_sec()
     buf = tf2_ros.Buffer(cache_time=rospy.Duration(10.0), debug=False)

@@ -161,16 +161,6 @@ def test_frame_without_detections_gives_an_empty_array_without_tf():
     assert out.objects == [] and out.header.frame_id == 'map' and out.header.stamp.secs == 7
 
 
-@pytest.fixture
-def wall_rostime():
-    """rospy.Time.now() without a node (wall time), restored afterwards."""
-    import rospy.rostime
-    before = rospy.rostime.is_rostime_initialized()
-    rospy.rostime.set_rostime_initialized(True)
-    yield
-    rospy.rostime.set_rostime_initialized(before)
-
-
 def tf_message(t, x, child=CAM):
     m = TransformStamped()
     m.header.frame_id, m.child_frame_id = 'map', child
