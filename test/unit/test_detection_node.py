@@ -125,25 +125,3 @@ def test_instance_mask_backend_goes_through_the_same_tracker():
     assert last['chair'].box == (50, 100, 100, 100) and last['chair'].mask.all()
     assert {t.track_id for t in out[0]} == {t.track_id for t in out[-1]}
     assert annotate(rgb, out[-1]).shape == (480, 640, 3)
-
-
-def test_throttled_log_is_per_kind_of_message(monkeypatch):
-    import types
-    from semantic_mapping.ros import detection_node
-    clock = [1000.0]
-    monkeypatch.setattr(detection_node.time, 'monotonic', lambda: clock[0])
-    node = types.SimpleNamespace(name='/detection', _warned={})
-    lines = []
-
-    def log(text):
-        detection_node.DetectionNode._log_throttled(node, lines.append, text)
-
-    log('frame skipped: ~color: image data is truncated: 100 bytes')
-    log('frame skipped: ~color: image data is truncated: 200 bytes')   # same kind: held back
-    log('frame skipped: ~color: image step 10 is smaller than width 640')  # another kind
-    clock[0] += 6.0
-    log('frame skipped: ~color: image data is truncated: 300 bytes')
-    assert lines == ['/detection: frame skipped: ~color: image data is truncated: 100 bytes',
-                     '/detection: frame skipped: ~color: image step 10 is smaller than width 640',
-                     '/detection: frame skipped: ~color: image data is truncated: 300 bytes '
-                     '(1 more like this in the last 5 s)']

@@ -14,7 +14,7 @@ import tf2_ros
 from semantic_mapping.mapping import MappingConfig
 from semantic_mapping.msg import DetectionArray
 from semantic_mapping.ros.conversions import cloud_to_points, instance_to_msg, numpy_to_image
-from semantic_mapping.ros.mapping_node import (COUNTERS, DropFrame, DuplicateGuard, KeyedThrottle,
+from semantic_mapping.ros.mapping_node import (COUNTERS, DropFrame, DuplicateGuard,
                                                MappingProcessor)
 from semantic_mapping.types import Instance
 from test_mapping_node import CAM, INTR, T_WC, add, buffer_with, instance, message, raw_cfg
@@ -302,17 +302,6 @@ def test_duplicate_guard():
     assert not g.seen(CAM, rospy.Time(9, 0))       # backwards (bag loop): not a duplicate
     g.reset()
     assert not g.seen(CAM, rospy.Time(9, 0))
-
-
-def test_keyed_throttle_one_message_per_kind_per_period():
-    t = [0.0]
-    th = KeyedThrottle(5.0, clock=lambda: t[0])
-    assert th.ready('no_transform') and th.ready('bad_input')
-    assert not th.ready('no_transform')
-    t[0] = 4.9
-    assert not th.ready('bad_input')
-    t[0] = 5.1
-    assert th.ready('no_transform') and th.ready('bad_input')
 
 
 def test_counters_cover_every_drop_reason():

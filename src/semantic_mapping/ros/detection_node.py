@@ -28,9 +28,6 @@ problem does not hide another.
 
 from __future__ import annotations
 
-import re
-import threading
-import time
 from typing import Callable, Dict, List, Optional, Tuple
 
 import message_filters
@@ -47,6 +44,7 @@ from semantic_mapping.ros.conversions import (ConversionError, image_to_depth, i
                                               image_to_rgb, instance_to_msg, stamp_to_sec,
                                               intrinsics_from_camera_info, numpy_to_image)
 from semantic_mapping.ros.diagnostics import StatsPublisher
+from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
 from semantic_mapping.timing import StageStats
 from semantic_mapping.types import Instance
 
@@ -170,7 +168,14 @@ class FrameProcessor:
 
 
 class DetectionNode:
-    """Subscriptions, worker thread and publishers around :class:`FrameProcessor`."""
+    """Subscriptions, worker thread and publishers around :class:`FrameProcessor`.
+
+    Attributes:
+        worker: the :class:`~semantic_mapping.ros.worker.LatestWorker` that runs the frames
+            (newest wins, ``dropped_frames``; an unexpected error counts ``failed_frames``).
+        throttle: the :class:`~semantic_mapping.ros.worker.KeyedThrottle` (5 s per kind of
+            message) of every warning and error line.
+    """
 
     def __init__(self, cfg: DetectionConfig, backend: Backend):
         self.cfg = cfg
@@ -184,13 +189,12 @@ class DetectionNode:
             rospy.logwarn('%s: %s', self.name, note)
         self.pub = rospy.Publisher('~detections', DetectionArray, queue_size=2)
         self.debug_pub = rospy.Publisher('~debug_image', Image, queue_size=1)
-        self._cond = threading.Condition()
-        self._pending: Optional[Frame] = None
-        self._seq = 0
         self._frames = 0
-        self._warned: Dict[str, Tuple[float, int]] = {}
-        self._worker = threading.Thread(target=self._run, name='detection_worker', daemon=True)
-        self._worker.start()
+        self.throttle = KeyedThrottle(5.0)
+        self.worker = LatestWorker(self._handle_frame, self.stats, dropped='dropped_frames',
+                                   failed='failed_frames', log_error=rospy.logerr,
+                                   throttle=self.throttle, prefix=self.name,
+                                   name='detection_worker', describe=_describe)
         big = 1 << 24
         subs = [message_filters.Subscriber('~color', Image, queue_size=2, buff_size=big),
                 message_filters.Subscriber('~depth', Image, queue_size=2, buff_size=big),
@@ -207,29 +211,15 @@ class DetectionNode:
     # ---------------------------------------------------------------------------- callbacks
     def _on_frame(self, color: Image, depth: Image, info: CameraInfo,
                   mask: Optional[Image] = None) -> None:
-        with self._cond:
-            if self._pending is not None:
-                self.stats.count('dropped_frames')
-            self._pending = (color, depth, info, mask)
-            self._cond.notify()
+        self.worker.put((color, depth, info, mask))
 
-    def _run(self) -> None:
-        while not rospy.is_shutdown():
-            with self._cond:
-                while self._pending is None and not rospy.is_shutdown():
-                    self._cond.wait(0.5)
-                frame, self._pending = self._pending, None
-            if frame is None:
-                continue
-            try:
-                self._handle(*frame)
-            except ConversionError as exc:
-                self.stats.count('bad_frames')
-                self._log_throttled(rospy.logerr, 'frame skipped: %s' % exc)
-            except Exception as exc:  # noqa: BLE001 - keep the worker alive, say why
-                self.stats.count('failed_frames')
-                rospy.logerr_throttle(5.0, '%s: frame failed (%s: %s); the node goes on'
-                                      % (self.name, type(exc).__name__, exc))
+    def _handle_frame(self, frame: Frame) -> None:
+        """One frame on the worker thread; bad input is counted and logged, throttled."""
+        try:
+            self._handle(*frame)
+        except ConversionError as exc:
+            self.stats.count('bad_frames')
+            self._log(rospy.logerr, 'frame skipped: %s' % exc)
 
     def _handle(self, color: Image, depth: Image, info: CameraInfo,
                 mask: Optional[Image]) -> None:
@@ -237,7 +227,7 @@ class DetectionNode:
             msg, rgb, tracked = self.processor.process(color, depth, info, mask)
             self.pub.publish(msg)
         for warning in self.processor.warnings:
-            self._log_throttled(rospy.logwarn, warning)
+            self._log(rospy.logwarn, warning)
         self._frames += 1
         if self.debug_pub.get_num_connections() > 0:
             with self.stats.time('debug_image'):
@@ -246,21 +236,17 @@ class DetectionNode:
         if self.cfg.log_every > 0 and self._frames % self.cfg.log_every == 0:
             rospy.loginfo('%s: %d frames; %s', self.name, self._frames, self.stats.format())
 
-    def _log_throttled(self, log: Callable[[str], None], text: str, period: float = 5.0) -> None:
-        """``log`` (rospy.logerr / logwarn) at most once per ``period`` seconds per kind of
-        message (its text with the numbers left out), like ``rospy.logerr_throttle`` but so that one
-        recurring problem does not hide another; the next line says how many were held back."""
-        key = re.sub(r'[0-9.]+', '#', text)
-        now = time.monotonic()
-        last, hidden = self._warned.get(key, (float('-inf'), 0))
-        if now - last < period:
-            self._warned[key] = (last, hidden + 1)
-            return
-        self._warned[key] = (now, 0)
-        log('%s: %s%s' % (self.name, text, ' (%d more like this in the last %.0f s)'
-                          % (hidden, period) if hidden else ''))
+    def _log(self, log: Callable[[str], None], text: str) -> None:
+        """``log`` (rospy.logerr / logwarn) ``text`` at most once per 5 s per kind of message
+        (its text with the numbers left out), so one recurring problem does not hide another."""
+        self.throttle.log(log, '%s: %s' % (self.name, text))
 
     def _shutdown(self) -> None:
-        with self._cond:
-            self._cond.notify_all()
+        self.worker.stop()
         self.stats_pub.shutdown()
+
+
+def _describe(frame: Frame) -> str:
+    """'frame <frame_id> at stamp <s>' of a frame's colour image, for error lines."""
+    header = frame[0].header
+    return 'frame %r at stamp %.6f' % (header.frame_id, stamp_to_sec(header.stamp))

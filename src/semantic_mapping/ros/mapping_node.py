@@ -32,6 +32,7 @@ from semantic_mapping.msg import DetectionArray, ObjectArray
 from semantic_mapping.ros.conversions import (ConversionError, msg_to_frame_skipping,
                                               object_to_msg, stamp_to_sec, transform_to_matrix)
 from semantic_mapping.ros.diagnostics import StatsPublisher
+from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
 from semantic_mapping.timing import StageStats
 
 #: Counters the node publishes on /diagnostics (all start at 0).
@@ -51,27 +52,6 @@ class DropFrame(Exception):
     def __init__(self, reason: str, text: str):
         super().__init__(text)
         self.reason = reason
-
-
-class KeyedThrottle:
-    """At most one message per ``key`` every ``period`` seconds (wall clock), so that one kind
-    of bad input does not hide another (``rospy.logwarn_throttle`` throttles per call site)."""
-
-    def __init__(self, period: float = 5.0, clock: Callable[[], float] = time.monotonic):
-        self.period = float(period)
-        self.clock = clock
-        self._last: Dict[str, float] = {}
-        self._lock = threading.Lock()
-
-    def ready(self, key: str) -> bool:
-        """True when a message of ``key`` may be logged now (and starts its quiet period)."""
-        now = self.clock()
-        with self._lock:
-            last = self._last.get(key)
-            if last is not None and now - last < self.period:
-                return False
-            self._last[key] = now
-            return True
 
 
 class DuplicateGuard:
@@ -307,7 +287,15 @@ class MappingProcessor:
 
 
 class MappingNode:
-    """Subscriber, newest-wins queue of one, worker thread, publisher and diagnostics."""
+    """Subscriber, newest-wins queue of one (:class:`~semantic_mapping.ros.worker.LatestWorker`,
+    ``frames_dropped_busy``), publisher and diagnostics around :class:`MappingProcessor`.
+
+    Attributes:
+        worker: runs :meth:`_handle` on each newest frame; an unexpected error drops the frame
+            (``frames_dropped_bad_input``), logged with its traceback.
+        throttle: the :class:`~semantic_mapping.ros.worker.KeyedThrottle` (5 s per kind of
+            problem) of every warning and error line.
+    """
 
     def __init__(self, cfg: MappingConfig):
         self.cfg = cfg
@@ -320,16 +308,16 @@ class MappingNode:
                                             on_reset=lambda: self.stats.count('tf_resets'))
         self._resets_seen = 0
         self.processor = MappingProcessor(cfg, self.buffer, self.stats)
-        self._cv = threading.Condition()
-        self._pending: Optional[Tuple[DetectionArray, float]] = None
         self._last_stamp: Optional[float] = None
         self.duplicates = DuplicateGuard()
         self.throttle = KeyedThrottle(5.0)
-        self._running = True
         self.pub = rospy.Publisher('~objects', ObjectArray, queue_size=5)
         self.stats_pub = StatsPublisher(self.stats, cfg.stats_period, cfg.stats_log_every)
-        self._worker = threading.Thread(target=self._loop, name='mapping_worker', daemon=True)
-        self._worker.start()
+        self.worker = LatestWorker(lambda item: self._handle(*item), self.stats,
+                                   dropped='frames_dropped_busy',
+                                   failed='frames_dropped_bad_input', log_error=rospy.logerr,
+                                   throttle=self.throttle, prefix=rospy.get_name(),
+                                   name='mapping_worker', describe=_describe)
         self.sub = rospy.Subscriber('~detections', DetectionArray, self._on_detections,
                                     queue_size=1, buff_size=1 << 24, tcp_nodelay=True)
         rospy.loginfo('%s: mapping %s into %r, publishing %s', rospy.get_name(),
@@ -337,20 +325,7 @@ class MappingNode:
 
     def _on_detections(self, msg: DetectionArray) -> None:
         self.stats.count('frames_received')
-        with self._cv:
-            if self._pending is not None:
-                self.stats.count('frames_dropped_busy')
-            self._pending = (msg, time.perf_counter())
-            self._cv.notify()
-
-    def _loop(self) -> None:
-        while self._running and not rospy.is_shutdown():
-            with self._cv:
-                if self._pending is None:
-                    self._cv.wait(0.5)
-                item, self._pending = self._pending, None
-            if item is not None:
-                self._handle(*item)
+        self.worker.put((msg, time.perf_counter()))
 
     def _check_jump(self, msg: DetectionArray) -> None:
         """Clear the tf buffer when the frame stamps jump back and the listener did not already
@@ -363,12 +338,13 @@ class MappingNode:
             self.listener.reset('frame stamp jumped back from %.3f to %.3f s' % (last, stamp))
         self._resets_seen = self.listener.resets
 
-    def _warn(self, key: str, text: str, error: bool = False) -> None:
+    def _warn(self, key: str, text: str) -> None:
         """Log ``text`` unless a message of the same ``key`` was logged in the last 5 s."""
-        if self.throttle.ready(key):
-            (rospy.logerr if error else rospy.logwarn)('%s: %s' % (rospy.get_name(), text))
+        self.throttle.log(rospy.logwarn, '%s: %s' % (rospy.get_name(), text), key=key)
 
     def _handle(self, msg: DetectionArray, received: float) -> None:
+        """Map one frame (worker thread) and publish it; ``received``: perf_counter seconds
+        at reception, for the ``latency`` timing."""
         self._check_jump(msg)
         if self.duplicates.seen(msg.header.frame_id, msg.header.stamp):
             self.stats.count('frames_dropped_duplicate')
@@ -385,12 +361,6 @@ class MappingNode:
             self.stats.count('frames_dropped_' + exc.reason)
             self._warn(exc.reason, 'dropped a frame: %s' % exc)
             return
-        except Exception as exc:  # noqa: BLE001 - a bad frame must not stop the node
-            self.stats.count('frames_dropped_bad_input')
-            self._warn('unexpected', 'dropped frame %r at stamp %.6f: unexpected %s: %s'
-                       % (msg.header.frame_id, stamp_to_sec(msg.header.stamp),
-                          type(exc).__name__, exc), error=True)
-            return
         for kind, text in result.warnings:
             self._warn('input_' + kind, text)
         with self.stats.time('publish'):
@@ -403,10 +373,14 @@ class MappingNode:
         self.stats.add('latency', time.perf_counter() - received)
 
     def shutdown(self) -> None:
-        self._running = False
-        with self._cv:
-            self._cv.notify()
+        """Stop the worker (a frame being mapped finishes), diagnostics and subscriptions."""
+        self.worker.stop()
         self.stats_pub.shutdown()
         self.sub.unregister()
         self.listener.unregister()
 
+
+def _describe(item: Tuple[DetectionArray, float]) -> str:
+    """'frame <frame_id> at stamp <s>' of a queued (message, reception time), for error lines."""
+    header = item[0].header
+    return 'frame %r at stamp %.6f' % (header.frame_id, stamp_to_sec(header.stamp))

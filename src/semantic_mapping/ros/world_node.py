@@ -38,6 +38,7 @@ from visualization_msgs.msg import MarkerArray
 from semantic_mapping.msg import ObjectArray
 from semantic_mapping.ros import conversions, markers
 from semantic_mapping.ros.diagnostics import StatsPublisher
+from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
 from semantic_mapping.srv import (CleanUp, CleanUpResponse, GetAllObjects, GetAllObjectsResponse,
                                   LoadMap, LoadMapResponse, QueryObjects, QueryObjectsResponse,
                                   RemoveObjects, RemoveObjectsResponse, SaveMap, SaveMapResponse)
@@ -48,20 +49,22 @@ from semantic_mapping.world.persistence import map_exists
 
 
 class _Periodic(threading.Thread):
-    """Calls ``fn`` every ``period`` seconds (wall time) until :meth:`stop`."""
+    """Calls ``fn`` every ``period`` seconds (wall time) until :meth:`stop`; an error is
+    logged (at most once per 10 s per kind) and the next call goes on."""
 
     def __init__(self, period: float, fn: Callable[[], None], name: str):
         super().__init__(name=name, daemon=True)
         self.period, self.fn = float(period), fn
         self._stop_event = threading.Event()
+        self._throttle = KeyedThrottle(10.0)
 
     def run(self) -> None:
         while not self._stop_event.wait(self.period):
             try:
                 self.fn()
             except Exception as exc:  # noqa: BLE001 - keep the thread alive, say why
-                rospy.logerr_throttle(10.0, '%s: %s failed: %s' % (rospy.get_name(), self.name,
-                                                                    exc))
+                self._throttle.log(rospy.logerr, '%s: %s failed: %s'
+                                   % (rospy.get_name(), self.name, exc))
 
     def stop(self) -> None:
         self._stop_event.set()
@@ -126,18 +129,21 @@ class WorldNode:
         self.map_dir = os.path.realpath(os.path.expanduser(cfg.map_dir)) if cfg.map_dir else ''
         self._save_lock = threading.Lock()
         self._map_dir_writable = True
-        self._pending: Optional[ObjectArray] = None
-        self._pending_cv = threading.Condition()
         self._running = True
         self._published_ids: Set[int] = set()
+        self.throttle = KeyedThrottle(5.0)
+        self._autosave_throttle = KeyedThrottle(30.0)
 
         self.pub_objects = rospy.Publisher('~objects', ObjectArray, queue_size=1)
         self.pub_markers = rospy.Publisher('~markers', MarkerArray, queue_size=1)
         self.pub_cloud = rospy.Publisher('~map_cloud', PointCloud2, queue_size=1)
         self._load_at_start()
 
-        self._worker = threading.Thread(target=self._work, name='world_update', daemon=True)
-        self._worker.start()
+        self.worker = LatestWorker(self.process, self.stats, dropped='dropped',
+                                   failed='failed_frames', log_error=rospy.logerr,
+                                   throttle=self.throttle, prefix=self.name, name='world_update',
+                                   describe=lambda msg: 'a frame of %d objects'
+                                   % len(msg.objects))
         self.services = [
             rospy.Service('~remove_objects', RemoveObjects, self._srv_remove),
             rospy.Service('~query_objects', QueryObjects, self._srv_query),
@@ -165,36 +171,18 @@ class WorldNode:
 
     # ------------------------------------------------------------------------------- input
     def _on_objects(self, msg: ObjectArray) -> None:
-        with self._pending_cv:
-            if self._pending is not None:
-                self.stats.count('dropped')
-            self._pending = msg
-            self._pending_cv.notify()
-
-    def _work(self) -> None:
-        while True:
-            with self._pending_cv:
-                while self._pending is None and self._running:
-                    self._pending_cv.wait(0.5)
-                if not self._running:
-                    return
-                msg, self._pending = self._pending, None
-            try:
-                self.process(msg)
-            except Exception as exc:  # noqa: BLE001 - the map must survive a bad frame
-                self.stats.count('failed_frames')
-                rospy.logerr_throttle(5.0, '%s: could not process a frame of %d objects: %s'
-                                      % (self.name, len(msg.objects), exc))
+        self.worker.put(msg)
 
     def process(self, msg: ObjectArray) -> None:
-        """Convert one ObjectArray and update the map with it (on the worker thread)."""
+        """Convert one ObjectArray and update the map with it (on the worker thread); each
+        kind of problem is logged at most once per 5 s."""
         result, problems = update_from_msg(self.model, msg, self.stats)
         for text in problems:
-            rospy.logerr_throttle(5.0, '%s: %s' % (self.name, text))
+            self.throttle.log(rospy.logerr, '%s: %s' % (self.name, text))
         if result is not None and result.rejected:
-            rospy.logwarn_throttle(5.0, '%s: %d observation(s) not mapped: %s'
-                                   % (self.name, len(result.rejected),
-                                      '; '.join(result.rejected[:3])))
+            self.throttle.log(rospy.logwarn, '%s: %d observation(s) not mapped: %s'
+                              % (self.name, len(result.rejected),
+                                 '; '.join(result.rejected[:3])))
 
     # ---------------------------------------------------------------------------- services
     def _srv_remove(self, req) -> RemoveObjectsResponse:
@@ -211,7 +199,7 @@ class WorldNode:
                 found = self.model.query((c.x, c.y, c.z), req.radius, req.label,
                                          req.confirmed_only)
         except ValueError as exc:
-            rospy.logwarn_throttle(5.0, '%s: refused query_objects: %s', self.name, exc)
+            self.throttle.log(rospy.logwarn, '%s: refused query_objects: %s' % (self.name, exc))
             return QueryObjectsResponse(objects=[], success=False,
                                         message='%s; nothing was changed' % exc)
         return QueryObjectsResponse(objects=[conversions.object_to_msg(o, req.include_clouds)
@@ -310,7 +298,8 @@ class WorldNode:
         if self._map_dir_writable:
             ok, message = self.save('')
             if not ok:
-                rospy.logerr_throttle(30.0, '%s: autosave: %s' % (self.name, message))
+                self._autosave_throttle.log(rospy.logerr, '%s: autosave: %s'
+                                            % (self.name, message))
 
     # --------------------------------------------------------------------------- publishing
     def _publish(self, event=None) -> None:
@@ -343,9 +332,8 @@ class WorldNode:
     def shutdown(self) -> None:
         if not self._running:
             return
-        with self._pending_cv:
-            self._running = False
-            self._pending_cv.notify()
+        self._running = False
+        self.worker.stop()   # a frame being merged finishes before the map is saved
         for t in self._threads:
             t.stop()
         if self._pub_timer is not None:
