@@ -227,3 +227,101 @@ def test_object_roundtrip():
     assert back.first_seen == pytest.approx(90.0) and back.stamp == pytest.approx(100.25)
     light = cv.object_to_msg(rec, include_cloud=False)
     assert light.cloud.width == 0 and len(light.cloud.data) == 0
+
+
+# ------------------------------------------------------------------------- exact stamps
+# 1700000000.123456789 s: float64 holds it only to ~0.2 us, so a stamp rebuilt from float
+# seconds comes back with other nanoseconds (checked in the first test, so the others can fail)
+EXACT = (1700000000, 123456789)
+
+
+def exact():
+    import rospy
+    return rospy.Time(*EXACT)
+
+
+def test_float_seconds_would_round_the_stamp():
+    t = cv.sec_to_stamp(cv.stamp_to_sec(exact()))
+    assert (t.secs, t.nsecs) != EXACT
+
+
+def test_make_header_keeps_a_time_exactly_and_converts_seconds():
+    import genpy
+    h = cv.make_header(exact(), 'cam', seq=4)
+    assert (h.stamp.secs, h.stamp.nsecs, h.frame_id, h.seq) == EXACT + ('cam', 4)
+    g = cv.make_header(genpy.Time(*EXACT), 'cam')
+    assert (g.stamp.secs, g.stamp.nsecs) == EXACT
+    f = cv.make_header(12.25, 'map')
+    assert (f.stamp.secs, f.stamp.nsecs) == (12, 250000000)
+    assert cv.make_header(float('nan'), 'map').stamp.is_zero()     # sec_to_stamp's rules
+    t = exact()
+    assert cv.to_stamp(t) is t and cv.to_stamp(3.5).to_sec() == 3.5
+
+
+def test_tf_message_is_at_the_exact_stamp():
+    from semantic_mapping.camera.frames import FrameTransform
+    T = np.eye(4)
+    T[:3, 3] = [1.0, 2.0, 3.0]
+    msg = cv.tf_message([FrameTransform('map', 'odom', T), FrameTransform('odom', 'base', np.eye(4))],
+                        exact())
+    assert [(t.header.frame_id, t.child_frame_id) for t in msg.transforms] == \
+        [('map', 'odom'), ('odom', 'base')]
+    assert all((t.header.stamp.secs, t.header.stamp.nsecs) == EXACT for t in msg.transforms)
+    np.testing.assert_allclose(cv.transform_to_matrix(msg.transforms[0].transform), T)
+    assert cv.tf_message([], exact()).transforms == []
+    assert cv.tf_message([FrameTransform('a', 'b', T)], 2.5).transforms[0].header.stamp.to_sec() \
+        == 2.5
+
+
+def _record(**kw):
+    pts = RNG.normal(size=(20, 3)).astype(np.float32)
+    values = dict(label='cup', class_id=41, score=0.9, points=pts, centroid=pts.mean(axis=0),
+                  box=OrientedBox.empty(), frame_id='map', stamp=cv.stamp_to_sec(exact()),
+                  track_id=2)
+    values.update(kw)
+    values.setdefault('first_seen', values['stamp'])
+    values.setdefault('last_seen', values['stamp'])
+    return ObjectRecord(**values)
+
+
+def test_object_to_msg_with_the_exact_stamp_of_a_fresh_observation():
+    m = cv.object_to_msg(_record(), stamp=exact())
+    for t in (m.header.stamp, m.cloud.header.stamp, m.first_seen, m.last_seen):
+        assert (t.secs, t.nsecs) == EXACT
+    assert m.header.frame_id == m.cloud.header.frame_id == 'map'
+    assert cv.cloud_to_points(m.cloud).shape == (20, 3)
+    # without it: every stamp from the float seconds, as before
+    f = cv.object_to_msg(_record())
+    assert f.header.stamp == f.first_seen == cv.sec_to_stamp(cv.stamp_to_sec(exact()))
+
+
+def test_object_to_msg_keeps_other_first_and_last_seen():
+    m = cv.object_to_msg(_record(first_seen=100.5, last_seen=200.25), False, stamp=exact())
+    assert (m.header.stamp.secs, m.header.stamp.nsecs) == EXACT
+    assert m.first_seen.to_sec() == 100.5 and m.last_seen.to_sec() == 200.25
+    assert m.cloud.width == 0 and m.cloud.header.stamp == m.header.stamp
+
+
+def test_camera_frame_messages_share_the_header():
+    from semantic_mapping.camera.frames import CameraFrame, FrameTransform
+    intr = CameraIntrinsics(50.0, 50.0, 32.0, 24.0, 64, 48)
+    rgb = (RNG.random((48, 64, 3)) * 255).astype(np.uint8)
+    depth = (RNG.random((48, 64)) * 5000).astype(np.uint16)
+    inst = np.zeros((48, 64), np.int32)
+    inst[5:10, 5:10] = 57001
+    frame = CameraFrame(index=0, stamp=1.0, rgb=rgb, depth=depth, intrinsics=intr,
+                        frame_id='cam', transforms=[FrameTransform('map', 'cam', np.eye(4))],
+                        instance_mask=inst)
+    header = Header(seq=7, stamp=exact(), frame_id='cam')
+    m = cv.camera_frame_to_msgs(frame, header)
+    for msg in (m.color, m.info, m.depth, m.instance_mask):
+        assert msg.header is header
+    assert (m.color.encoding, m.depth.encoding, m.instance_mask.encoding) == \
+        ('rgb8', '16UC1', '32SC1')
+    np.testing.assert_array_equal(cv.image_to_numpy(m.color), rgb)
+    np.testing.assert_array_equal(cv.image_to_numpy(m.depth), depth)
+    np.testing.assert_array_equal(cv.image_to_numpy(m.instance_mask), inst)
+    assert cv.intrinsics_from_camera_info(m.info) == intr
+    (tf,) = m.tf.transforms
+    assert (tf.header.stamp.secs, tf.header.stamp.nsecs) == EXACT and tf.child_frame_id == 'cam'
+    assert cv.camera_frame_to_msgs(frame, header, instance_mask=False).instance_mask is None

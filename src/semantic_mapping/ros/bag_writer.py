@@ -11,15 +11,14 @@ import json
 import os
 import sys
 import time
-from typing import Callable, Dict, Iterable, List, Optional
+from typing import Callable, Dict, List, Optional
 
 import rosbag
-from geometry_msgs.msg import TransformStamped
 from tf2_msgs.msg import TFMessage
 
 from semantic_mapping.camera.frames import CameraFrame, FrameTransform
-from semantic_mapping.ros.conversions import (camera_info_from_intrinsics, make_header,
-                                              matrix_to_transform, numpy_to_image, sec_to_stamp)
+from semantic_mapping.ros.conversions import (camera_frame_to_msgs, make_header, sec_to_stamp,
+                                              tf_message)
 
 
 @dataclasses.dataclass
@@ -33,17 +32,6 @@ class BagTopics:
     instance_mask: str = '/camera/ground_truth/instance_mask'
     tf: str = '/tf'
     tf_static: str = '/tf_static'
-
-
-def tf_message(transforms: Iterable[FrameTransform], stamp: float) -> TFMessage:
-    msg = TFMessage()
-    for ft in transforms:
-        ts = TransformStamped()
-        ts.header = make_header(stamp, ft.parent)
-        ts.child_frame_id = ft.child
-        ts.transform = matrix_to_transform(ft.T)
-        msg.transforms.append(ts)
-    return msg
 
 
 class FrameBagWriter:
@@ -71,24 +59,25 @@ class FrameBagWriter:
         self.close()
 
     def write(self, frame: CameraFrame) -> None:
-        t = sec_to_stamp(frame.stamp)
+        """Write one frame: ``/tf_static`` before the first, then its ``/tf``, colour,
+        camera_info, depth, depth camera_info and instance mask, all at the frame's stamp."""
+        t = sec_to_stamp(frame.stamp)   # the frame's float seconds: the one stamp of all
         tp = self.topics
         if self.first_stamp is None and self._static:
-            self._bag.write(tp.tf_static, tf_message(self._static, frame.stamp), t,
+            self._bag.write(tp.tf_static, tf_message(self._static, t), t,
                             connection_header={'callerid': self._callerid, 'latching': '1',
                                                'topic': tp.tf_static,
                                                'type': TFMessage._type, 'md5sum': TFMessage._md5sum,
                                                'message_definition': TFMessage._full_text})
+        msgs = camera_frame_to_msgs(frame, make_header(t, frame.frame_id, self._seq))
         if frame.transforms:
-            self._bag.write(tp.tf, tf_message(frame.transforms, frame.stamp), t)
-        header = make_header(frame.stamp, frame.frame_id, self._seq)
-        info = camera_info_from_intrinsics(frame.intrinsics, header)
-        self._bag.write(tp.color, numpy_to_image(frame.rgb, 'rgb8', header), t)
-        self._bag.write(tp.color_info, info, t)
-        self._bag.write(tp.depth, numpy_to_image(frame.depth, '16UC1', header), t)
-        self._bag.write(tp.depth_info, info, t)
-        if frame.instance_mask is not None:
-            self._bag.write(tp.instance_mask, numpy_to_image(frame.instance_mask, '32SC1', header), t)
+            self._bag.write(tp.tf, msgs.tf, t)
+        self._bag.write(tp.color, msgs.color, t)
+        self._bag.write(tp.color_info, msgs.info, t)
+        self._bag.write(tp.depth, msgs.depth, t)
+        self._bag.write(tp.depth_info, msgs.info, t)
+        if msgs.instance_mask is not None:
+            self._bag.write(tp.instance_mask, msgs.instance_mask, t)
         self._seq += 1
         self.frames += 1
         if self.first_stamp is None:

@@ -23,17 +23,24 @@ import time
 import rospy
 import tf2_ros
 from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
 
 from semantic_mapping.camera.config import CameraConfig
 from semantic_mapping.camera.frames import CameraFrame, FrameSource, SourceError, open_source
-from semantic_mapping.ros.bag_writer import tf_message
-from semantic_mapping.ros.conversions import (camera_info_from_intrinsics, make_header,
-                                              numpy_to_image, stamp_to_sec)
+from semantic_mapping.ros.conversions import camera_frame_to_msgs, tf_message
 from semantic_mapping.ros.diagnostics import StatsPublisher
+from semantic_mapping.ros.worker import KeyedThrottle
 from semantic_mapping.timing import StageStats
 
 
 class CameraNode:
+    """Publishers, tf broadcasters and the frame thread around one
+    :class:`~semantic_mapping.camera.frames.FrameSource`.
+
+    Every message of a frame (images, camera_info, its transforms) carries the same header:
+    ``rospy.Time.now()`` at publication, exactly, and the frame's optical frame.
+    """
+
     def __init__(self, cfg: CameraConfig, source: FrameSource):
         self.cfg = cfg
         self.source = source
@@ -48,8 +55,9 @@ class CameraNode:
         if cfg.publish_tf and static:
             self._static_broadcaster = tf2_ros.StaticTransformBroadcaster()
             self._static_broadcaster.sendTransform(
-                tf_message(static, stamp_to_sec(rospy.Time.now())).transforms)
+                tf_message(static, rospy.Time.now()).transforms)
         self._seq = 0
+        self.throttle = KeyedThrottle(5.0)
         self._running = True
         self.diag = StatsPublisher(self.stats)
         self._thread = threading.Thread(target=self._loop, name='camera', daemon=True)
@@ -79,7 +87,7 @@ class CameraNode:
                 with self.stats.time('capture'):
                     frame = self.source.frame(index)
             except SourceError as exc:
-                rospy.logerr_throttle(5.0, '%s: %s' % (rospy.get_name(), exc))
+                self.throttle.log(rospy.logerr, '%s: %s' % (rospy.get_name(), exc))
                 self.stats.count('capture_errors')
                 count += 1
                 time.sleep(0.1)
@@ -94,22 +102,19 @@ class CameraNode:
                 return
 
     def publish(self, frame: CameraFrame) -> None:
-        stamp = rospy.Time.now()
-        header = make_header(0.0, frame.frame_id, self._seq)
-        header.stamp = stamp
+        """Publish ``frame``'s transforms, then its images and camera_info, stamped now."""
+        header = Header(seq=self._seq, stamp=rospy.Time.now(), frame_id=frame.frame_id)
         self._seq += 1
-        if self.tf is not None and frame.transforms:
-            tfs = tf_message(frame.transforms, 0.0).transforms
-            for ts in tfs:
-                ts.header.stamp = stamp  # exactly the images' stamp
-            self.tf.sendTransform(tfs)
-        info = camera_info_from_intrinsics(frame.intrinsics, header)
-        self.pub_color.publish(numpy_to_image(frame.rgb, 'rgb8', header))
-        self.pub_color_info.publish(info)
-        self.pub_depth.publish(numpy_to_image(frame.depth, '16UC1', header))
-        self.pub_depth_info.publish(info)
-        if frame.instance_mask is not None and self.pub_mask.get_num_connections() > 0:
-            self.pub_mask.publish(numpy_to_image(frame.instance_mask, '32SC1', header))
+        msgs = camera_frame_to_msgs(frame, header,
+                                    instance_mask=self.pub_mask.get_num_connections() > 0)
+        if self.tf is not None and msgs.tf.transforms:
+            self.tf.sendTransform(msgs.tf.transforms)
+        self.pub_color.publish(msgs.color)
+        self.pub_color_info.publish(msgs.info)
+        self.pub_depth.publish(msgs.depth)
+        self.pub_depth_info.publish(msgs.info)
+        if msgs.instance_mask is not None:
+            self.pub_mask.publish(msgs.instance_mask)
 
     def shutdown(self) -> None:
         self._running = False

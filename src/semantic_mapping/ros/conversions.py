@@ -3,23 +3,37 @@
 Everything else in the package works on arrays (see :mod:`semantic_mapping.types`). Debian's
 cv_bridge is not used: images are read and written with numpy. Functions raise
 :class:`ConversionError` (a ValueError) with a message that says what was wrong and what to do.
+
+Stamps stay exact: a function that builds a header takes a ``std_msgs/Header`` or a
+``rospy.Time`` and uses it unchanged, so a stamp goes from the camera through detection and
+mapping to the world node with its nanoseconds. Float seconds are only for the core (whose types
+hold seconds as float) and are turned into a stamp only where a core value is all there is
+(:func:`sec_to_stamp`; float64 holds a stamp near 1.7e9 s to about 0.2 us, not to 1 ns).
 """
 
 from __future__ import annotations
 
 import sys
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple, Union
 
+import genpy
 import numpy as np
 import rospy
-from geometry_msgs.msg import Point, Pose, Quaternion, Transform, Vector3
+from geometry_msgs.msg import Point, Pose, Quaternion, Transform, TransformStamped, Vector3
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField, RegionOfInterest
 from std_msgs.msg import Header
+from tf2_msgs.msg import TFMessage
 
 from semantic_mapping.geometry import (CameraIntrinsics, make_transform, quaternion_to_rotation,
                                        rotation_to_quaternion)
 from semantic_mapping.msg import Detection, DetectionArray, Object
 from semantic_mapping.types import DetectionFrame, Instance, ObjectRecord, OrientedBox
+
+if TYPE_CHECKING:  # annotations only: the camera sources pull in OpenCV
+    from semantic_mapping.camera.frames import CameraFrame, FrameTransform
+
+#: A stamp: ``rospy.Time`` / ``genpy.Time`` (used exactly as given) or float seconds.
+Stamp = Union[genpy.Time, float]
 
 
 class ConversionError(ValueError):
@@ -66,8 +80,18 @@ def sec_to_stamp(sec: float) -> rospy.Time:
     return t
 
 
-def make_header(stamp_sec: float, frame_id: str, seq: int = 0) -> Header:
-    return Header(seq=seq, stamp=sec_to_stamp(stamp_sec), frame_id=frame_id)
+def to_stamp(stamp: Stamp) -> genpy.Time:
+    """The stamp itself when it is a ``rospy.Time`` / ``genpy.Time`` (exact, not copied), else
+    :func:`sec_to_stamp` of float seconds."""
+    if isinstance(stamp, genpy.Time):
+        return stamp
+    return sec_to_stamp(stamp)
+
+
+def make_header(stamp: Stamp, frame_id: str, seq: int = 0) -> Header:
+    """A Header with ``stamp`` (a ``rospy.Time`` is used exactly as given; float seconds go
+    through :func:`sec_to_stamp`), ``frame_id`` and ``seq``."""
+    return Header(seq=seq, stamp=to_stamp(stamp), frame_id=frame_id)
 
 
 # ----------------------------------------------------------------------------------------- images
@@ -204,7 +228,22 @@ def transform_to_matrix(t: Transform) -> np.ndarray:
     return make_transform(R, (t.translation.x, t.translation.y, t.translation.z))
 
 
+def tf_message(transforms: Iterable[FrameTransform], stamp: Stamp) -> TFMessage:
+    """A TFMessage with one TransformStamped per ``FrameTransform`` (parent -> child, ``T``
+    (4, 4) float64 metres), all at ``stamp`` (a ``rospy.Time`` is used exactly)."""
+    stamp = to_stamp(stamp)
+    msg = TFMessage()
+    for ft in transforms:
+        ts = TransformStamped()
+        ts.header = Header(stamp=stamp, frame_id=ft.parent)
+        ts.child_frame_id = ft.child
+        ts.transform = matrix_to_transform(ft.T)
+        msg.transforms.append(ts)
+    return msg
+
+
 def matrix_to_transform(T: np.ndarray) -> Transform:
+    """A geometry_msgs/Transform of ``T`` (4, 4) float64 (rotation part orthonormal; metres)."""
     x, y, z, w = rotation_to_quaternion(T[:3, :3])
     return Transform(translation=Vector3(*(float(v) for v in T[:3, 3])),
                      rotation=Quaternion(x, y, z, w))
@@ -388,7 +427,43 @@ def image_to_depth(msg: Image) -> np.ndarray:
     return image_to_numpy(msg)
 
 
+class CameraMessages(NamedTuple):
+    """The messages of one camera frame, all with the same header.
+
+    Attributes:
+        color: rgb8 Image. info: CameraInfo (the colour camera's; depth is registered to it).
+        depth: 16UC1 Image, millimetres. instance_mask: 32SC1 Image or None.
+        tf: TFMessage of the frame's dynamic transforms at the header's stamp (may be empty).
+    """
+
+    color: Image
+    info: CameraInfo
+    depth: Image
+    instance_mask: Optional[Image]
+    tf: TFMessage
+
+
+def camera_frame_to_msgs(frame: CameraFrame, header: Header,
+                         instance_mask: bool = True) -> CameraMessages:
+    """The messages the camera node publishes (and a recorded bag holds) for ``frame``.
+
+    Args:
+        frame: RGB (H, W, 3) uint8, depth (H, W) uint16 mm, optional (H, W) int32 instance mask.
+        header: used unchanged by every image, the camera_info and (its stamp) the transforms.
+        instance_mask: False skips converting the instance mask (None in the result).
+    """
+    mask = None
+    if instance_mask and frame.instance_mask is not None:
+        mask = numpy_to_image(frame.instance_mask, '32SC1', header)
+    return CameraMessages(color=numpy_to_image(frame.rgb, 'rgb8', header),
+                          info=camera_info_from_intrinsics(frame.intrinsics, header),
+                          depth=numpy_to_image(frame.depth, '16UC1', header),
+                          instance_mask=mask, tf=tf_message(frame.transforms, header.stamp))
+
+
 def frame_to_msg(frame: DetectionFrame, seq: int = 0) -> DetectionArray:
+    """A DetectionArray of a core frame (header from the float ``frame.stamp``), as the
+    detection node would publish it: detections, depth, camera_info."""
     header = make_header(frame.stamp, frame.frame_id, seq)
     msg = DetectionArray()
     msg.header = header
@@ -420,8 +495,19 @@ def msg_to_frame(msg: DetectionArray) -> DetectionFrame:
 
 # -------------------------------------------------------------------------------------- objects
 
-def object_to_msg(obj: ObjectRecord, include_cloud: bool = True) -> Object:
-    header = make_header(obj.stamp, obj.frame_id)
+def object_to_msg(obj: ObjectRecord, include_cloud: bool = True,
+                  stamp: Optional[genpy.Time] = None) -> Object:
+    """An Object message of ``obj`` (cloud (N, 3) float32 metres in ``obj.frame_id``).
+
+    Args:
+        include_cloud: False leaves the cloud empty (its header still set).
+        stamp: the exact time that ``obj.stamp`` (float seconds) stands for, when the caller
+            has it (the mapping node: the DetectionArray's stamp). It becomes the header and
+            cloud stamp and ``first_seen`` / ``last_seen`` where they equal ``obj.stamp`` (a
+            fresh observation). Default: from ``obj.stamp`` (:func:`sec_to_stamp`).
+    """
+    exact = sec_to_stamp(obj.stamp) if stamp is None else stamp
+    header = Header(stamp=exact, frame_id=obj.frame_id)
     msg = Object()
     msg.header = header
     msg.id = int(obj.id)
@@ -436,8 +522,8 @@ def object_to_msg(obj: ObjectRecord, include_cloud: bool = True) -> Object:
         msg.cloud = points_to_cloud(obj.points, header)
     else:
         msg.cloud.header = header
-    msg.first_seen = sec_to_stamp(obj.first_seen)
-    msg.last_seen = sec_to_stamp(obj.last_seen)
+    msg.first_seen = exact if obj.first_seen == obj.stamp else sec_to_stamp(obj.first_seen)
+    msg.last_seen = exact if obj.last_seen == obj.stamp else sec_to_stamp(obj.last_seen)
     msg.n_detections = int(obj.n_detections)
     msg.confirmed = bool(obj.confirmed)
     msg.dynamic = bool(obj.dynamic)

@@ -70,6 +70,8 @@ class FrameProcessor:
         warnings: problems with the last frame that did not stop it (size change, time going
             back, a repeated stamp, network output with NaN, more instances than
             ``max_detections``); the node logs them, throttled.
+        size: (width, height) pixels of the last colour image, or None before the first.
+        stamp: the last colour image's stamp (``rospy.Time``, exact), or None before the first.
     """
 
     def __init__(self, backend: Backend, cfg: DetectionConfig, stats: StageStats,
@@ -80,7 +82,7 @@ class FrameProcessor:
         self.needs_instance_mask = bool(backend.needs_instance_mask)
         self.topics = dict(TOPICS, **(topics or {}))
         self.size: Optional[Tuple[int, int]] = None
-        self.stamp: Optional[float] = None  # of the last frame processed, s
+        self.stamp: Optional[rospy.Time] = None  # of the last frame processed, exact
         self.warnings: List[str] = []
 
     def _read(self, role: str, fn: Callable[[Image], np.ndarray], msg: Image) -> np.ndarray:
@@ -143,18 +145,19 @@ class FrameProcessor:
                                  '(one camera stream per node)' % ((self.topics['color'],)
                                                                   + self.size + size))
         self.size = size
-        stamp = stamp_to_sec(color.header.stamp)
+        # compared exactly (secs, nsecs): float seconds near 1.7e9 s cannot tell 100 ns apart
+        stamp = rospy.Time(color.header.stamp.secs, color.header.stamp.nsecs)
         if self.stamp is not None and stamp < self.stamp:
             self.pipeline.tracker.reset()
             self.stats.count('time_jumps_back')
             self.warnings.append('%s: image stamp went back in time by %.3f s (a bag loop or a '
                                  'restarted recording?); tracks restarted'
-                                 % (self.topics['color'], self.stamp - stamp))
+                                 % (self.topics['color'], (self.stamp - stamp).to_sec()))
         elif self.stamp is not None and stamp == self.stamp:
             self.stats.count('duplicate_stamps')
             self.warnings.append('%s: two frames with the same stamp %.3f s; processed both (is '
                                  'the camera or bag publishing a frame twice?)'
-                                 % (self.topics['color'], stamp))
+                                 % (self.topics['color'], stamp_to_sec(stamp)))
         self.stamp = stamp
         tracked = self.pipeline.process(rgb, inst_mask)
         self.warnings.extend(self.pipeline.warnings)

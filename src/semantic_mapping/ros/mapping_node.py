@@ -25,6 +25,7 @@ import numpy as np
 import rospy
 import tf2_py as tf2
 import tf2_ros
+from std_msgs.msg import Header
 from tf2_msgs.msg import TFMessage
 
 from semantic_mapping.mapping import FrameError, FrameResult, MappingConfig, map_frame
@@ -263,16 +264,10 @@ class MappingProcessor:
         if result.warnings:
             stats.count('warnings', len(result.warnings))
         with stats.time('to_msg'):
-            out = ObjectArray()
-            out.header.stamp = stamp
-            out.header.frame_id = self.cfg.world_frame
-            out.objects = []
-            for obj in result.objects:
-                m = object_to_msg(obj)
-                m.header.stamp = stamp
-                m.cloud.header.stamp = stamp
-                m.first_seen = m.last_seen = stamp
-                out.objects.append(m)
+            # the input stamp itself, not one rebuilt from the core's float seconds
+            out = ObjectArray(header=Header(stamp=stamp, frame_id=self.cfg.world_frame),
+                              objects=[object_to_msg(obj, stamp=stamp)
+                                       for obj in result.objects])
         for reason, n in result.dropped().items():
             stats.count('objects_dropped_' + reason, n)
         totals: Dict[str, int] = {}

@@ -309,7 +309,7 @@ class WorldNode:
         if not (want_objects or want_markers or want_cloud):
             return
         objs = self.model.get_all()
-        header = conversions.make_header(rospy.get_time(), self.cfg.frame_id)
+        header = conversions.make_header(rospy.Time.now(), self.cfg.frame_id)
         try:
             if want_objects:
                 self.pub_objects.publish(ObjectArray(
