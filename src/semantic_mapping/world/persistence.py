@@ -38,12 +38,12 @@ import math
 import os
 import re
 import shutil
-from typing import Any, Dict, List, Sequence
+from typing import Any, Dict, List, Sequence, Tuple
 
 import numpy as np
 
 from semantic_mapping.types import OrientedBox
-from semantic_mapping.world.model import LabelVote, MappedObject
+from semantic_mapping.world.objects import LabelVote, MappedObject
 
 FORMAT = 'semantic_mapping/world_map'
 VERSION = 1
@@ -100,6 +100,14 @@ def resolve_map_path(map_dir: str, path: str, allow_outside: bool = False) -> st
 
 @dataclasses.dataclass
 class SavedMap:
+    """A map as read from disk (:func:`read_map`).
+
+    Attributes:
+        objects: the saved objects (points (N, 3) float32 metres in ``frame_id``, read-only).
+        frame_id: the frame the map was saved in.
+        next_id: the saved map's next free object ID (greater than every saved ID).
+    """
+
     objects: List[MappedObject]
     frame_id: str = 'map'
     next_id: int = 0
@@ -187,10 +195,12 @@ def read_ply(path: str) -> np.ndarray:
 # --------------------------------------------------------------------------------------- JSON
 
 def _floats(v: np.ndarray) -> List[Any]:
+    """An array as nested lists of Python floats (for JSON)."""
     return np.asarray(v, dtype=np.float64).tolist()
 
 
 def _entry(o: MappedObject) -> Dict[str, Any]:
+    """The ``objects.json`` entry of one object (its cloud goes to ``object_<id>.ply``)."""
     return {
         'id': int(o.id), 'label': o.label, 'class_id': int(o.class_id), 'score': float(o.score),
         'centroid': _floats(o.centroid),
@@ -209,6 +219,8 @@ def _entry(o: MappedObject) -> Dict[str, Any]:
 
 
 def _get(d: Dict[str, Any], key: str, kind: Any, where: str) -> Any:
+    """``d[key]`` checked to be of ``kind`` (int and float: finite numbers, bools refused),
+    else MapFormatError naming ``where``."""
     if key not in d:
         raise MapFormatError('%s: missing field %r' % (where, key))
     v = d[key]
@@ -224,6 +236,7 @@ def _get(d: Dict[str, Any], key: str, kind: Any, where: str) -> Any:
 
 
 def _array(v: Any, shape: tuple, where: str) -> np.ndarray:
+    """``v`` as a finite float64 array of ``shape``, else MapFormatError naming ``where``."""
     try:
         a = np.asarray(v, dtype=np.float64)
     except (TypeError, ValueError):
@@ -246,6 +259,8 @@ def _numbers(v: List[Any], kind: Any, where: str) -> List[Any]:
 
 
 def _object(d: Any, root: str, index: str) -> MappedObject:
+    """One ``objects.json`` entry ``d`` and its cloud from directory ``root`` as a
+    MappedObject, checked (MapFormatError naming the ``index`` file otherwise)."""
     if not isinstance(d, dict):
         raise MapFormatError('%s: every object must be a mapping' % index)
     oid = _get(d, 'id', int, index)
@@ -293,12 +308,20 @@ def _object(d: Any, root: str, index: str) -> MappedObject:
 
 # ------------------------------------------------------------------------------ atomic swapping
 
-def _siblings(path: str):
+def staging_paths(path: str) -> Tuple[str, str]:
+    """The two hidden siblings of map directory ``path`` that a save swaps through:
+    (``.<name>.saving``, the new map being written; ``.<name>.old``, the previous map while
+    the new one is moved in), absolute."""
     parent, name = os.path.split(os.path.abspath(path).rstrip(os.sep))
     return (os.path.join(parent, '.%s.saving' % name), os.path.join(parent, '.%s.old' % name))
 
 
+#: The former private name of :func:`staging_paths` (test/rostest/test_faults.py uses it).
+_siblings = staging_paths
+
+
 def _is_map_entry(name: str) -> bool:
+    """True for the names a map directory's own files have (objects.json, object_<id>.ply)."""
     return name == INDEX or bool(_PLY_RE.match(name))
 
 
@@ -312,7 +335,7 @@ def _move_foreign(src: str, dst: str) -> None:
 def recover(path: str) -> None:
     """Finish a swap that a crash interrupted (called by save_map and read_map)."""
     path = os.path.abspath(path)
-    tmp, old = _siblings(path)
+    tmp, old = staging_paths(path)
     if os.path.isdir(old):
         if not os.path.exists(path) and os.path.isfile(os.path.join(tmp, INDEX)):
             os.rename(tmp, path)              # crashed between the two renames: new map wins
@@ -357,7 +380,7 @@ def save_map(path: str, objects: Sequence[MappedObject], frame_id: str = 'map',
     if os.path.exists(path) and not os.path.isdir(path):
         raise NotADirectoryError('%s exists and is not a directory' % path)
     recover(path)
-    tmp, old = _siblings(path)
+    tmp, old = staging_paths(path)
     os.makedirs(tmp)
     try:
         entries = []
