@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from fuzz_common import fuzz, rotations
 from semantic_mapping.types import OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel
-from semantic_mapping.world.model import LabelVote, MappedObject
+from semantic_mapping.world import LabelVote, MappedObject
 from semantic_mapping.world.persistence import INDEX, MapFormatError, read_map, save_map
 
 text = st.text(max_size=12)

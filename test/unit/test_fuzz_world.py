@@ -24,7 +24,7 @@ from semantic_mapping import occupancy, testing
 from semantic_mapping.cloud import CloudFilterConfig
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel
-from semantic_mapping.world.model import MappedObject
+from semantic_mapping.world import MappedObject
 
 LABELS = ('chair', 'cup', 'table', 'person')          # person is dynamic (default config)
 PLACES = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [2.0, 1.0, 0.0], [-3.0, 2.0, 0.5]])
@@ -278,7 +278,7 @@ def test_candidate_search_finds_every_object_within_the_radius_and_none_outside(
     model = loaded_map(centers, ['chair'] * len(centers))
     cents = {o.id: o.centroid for o in model.objects()}
     p = np.asarray(probe)
-    ids, dist = model._near(p, radius)             # the candidates of Algorithm 3, line 2
+    ids, dist = model.candidates(p, radius)        # the candidates of Algorithm 3, line 2
     ids = ids.tolist()
     assert len(ids) == len(set(ids))
     for i, o in cents.items():

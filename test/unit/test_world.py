@@ -214,15 +214,16 @@ def test_kdtree_updated_in_place_finds_what_a_full_rebuild_finds():
             world.remove([world.ids()[0]])
         ids = np.array(world.ids())
         cent = np.stack([world.get(int(i)).centroid for i in ids])
-        np.testing.assert_array_equal(world._tree_ids, ids)
-        np.testing.assert_array_equal(world._cent, cent)
+        np.testing.assert_array_equal(world.index.ids, ids)
+        np.testing.assert_array_equal(world.index.centroids, cent)
         for p in probes[k * 5:(k + 1) * 5]:
             for r in (0.5, 1.0, 3.0):
-                got, d = world._near(p, r)
+                got, d = world.candidates(p, r)
                 dist = np.linalg.norm(cent - p, axis=1)
                 np.testing.assert_array_equal(got, ids[dist <= r])
                 np.testing.assert_allclose(d, dist[dist <= r])
-    assert world._tree_n < len(world)   # the last frames were answered without a rebuild
+    # the last frames were answered without a rebuild
+    assert world.index.tree_size < len(world)
 
 
 def test_rejected_observations(world):

@@ -155,7 +155,7 @@ def test_failed_save_keeps_previous_map(world, tmp_path, monkeypatch):
 def test_crash_between_renames_is_recovered(world, tmp_path):
     path = _saved(world, tmp_path)
     os.makedirs(os.path.join(path, 'kitchen'))
-    tmp, old = persistence._siblings(path)
+    tmp, old = persistence.staging_paths(path)
     # crash after "map -> .map.old", before ".map.saving -> map", new map complete
     save_map(str(tmp_path / 'staging'), world.objects()[:1])
     os.rename(path, old)

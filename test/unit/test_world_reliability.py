@@ -17,8 +17,8 @@ import pytest
 from semantic_mapping.types import OrientedBox
 from semantic_mapping.world import (MapFormatError, MapPathError, WorldConfig, WorldModel,
                                     load_map, read_map, resolve_map_path, save_map)
-from semantic_mapping.world.model import MappedObject
-from semantic_mapping.world.persistence import _siblings, map_exists
+from semantic_mapping.world import MappedObject
+from semantic_mapping.world.persistence import map_exists, staging_paths
 from test_world import box_surface, obs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -357,7 +357,7 @@ def test_a_map_killed_between_the_renames_is_found_at_start_up(world, tmp_path):
     # first, found none, started empty and its next autosave replaced the recovered map)
     path = str(tmp_path / 'map')
     save_map(path, world.objects(), next_id=world.next_id)
-    tmp, old = _siblings(path)
+    tmp, old = staging_paths(path)
     os.rename(path, old)                   # killed after the first rename, new map unfinished
     os.makedirs(tmp)
     assert not os.path.exists(path)

@@ -1,0 +1,194 @@
+"""The world model's parts on their own: centroid index, observation checks, merge strategy,
+cell support."""
+
+import math
+
+import numpy as np
+import pytest
+
+from semantic_mapping import occupancy
+from semantic_mapping.cloud import CloudFilterConfig
+from semantic_mapping.types import OrientedBox
+from semantic_mapping.world import MappedObject, WorldConfig, WorldModel, merge, support
+from semantic_mapping.world.index import CentroidIndex
+from semantic_mapping.world.observation import Rejected, prepare, prepare_frame
+from test_world import box_surface, obs
+
+
+# ------------------------------------------------------------------------------ centroid index
+
+def brute_force(ids, cent, p, r):
+    d = np.linalg.norm(cent - p, axis=1)
+    return ids[d <= r], d[d <= r]
+
+
+def test_index_kept_in_place_answers_like_brute_force():
+    rng = np.random.default_rng(0)
+    index = CentroidIndex(rebuild_shift=0.3, max_unindexed=8)
+    rows = {}                                 # ID -> centroid, in insertion order
+    next_id = 1
+    rebuilt_at = []
+    for step in range(60):
+        inserted = {}
+        for _ in range(rng.integers(0, 4)):
+            inserted[next_id] = rng.uniform(-3, 3, 3)
+            next_id += 1
+        changed = {}
+        for oid in rng.choice(list(rows), min(len(rows), 2), replace=False) if rows else []:
+            changed[int(oid)] = rows[int(oid)] + rng.normal(0, 0.1, 3)
+        before = index.tree_size
+        index.update(changed, inserted)
+        rows.update(changed)
+        rows.update(inserted)
+        if step % 17 == 16:
+            gone = [int(i) for i in rng.choice(list(rows), 2, replace=False)]
+            index.remove(gone + [10 ** 6])          # an unknown ID is ignored
+            for oid in gone:
+                del rows[oid]
+        if index.tree_size != before:
+            rebuilt_at.append(step)
+        ids = np.array(list(rows), dtype=np.int64)
+        cent = np.array(list(rows.values())).reshape(-1, 3)
+        np.testing.assert_array_equal(index.ids, ids)
+        np.testing.assert_array_equal(index.centroids, cent)
+        for p in rng.uniform(-4, 4, (5, 3)):
+            for r in (0.3, 1.0, 2.5, math.inf):
+                got, d = index.near(p, r)
+                want, wd = brute_force(ids, cent, p, r)
+                np.testing.assert_array_equal(got, want)
+                np.testing.assert_allclose(d, wd)
+                qi, qd = index.query(p, r)
+                assert (np.diff(qd) >= 0).all()
+                assert sorted(qi.tolist()) == sorted(want.tolist())
+    # the tree was neither rebuilt every step nor never
+    assert 0 < len(rebuilt_at) < 40
+
+
+def test_index_rebuilds_when_a_row_moved_far():
+    index = CentroidIndex(rebuild_shift=0.5)
+    index.build([1, 2], [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    index.update({1: [0.2, 0.0, 0.0]}, {})
+    assert index.tree_size == 2
+    index.update({}, {3: [9.0, 0.0, 0.0]})
+    assert index.tree_size == 2 and len(index) == 3     # the new row is checked directly
+    np.testing.assert_array_equal(index.near([9.0, 0.0, 0.0], 0.1)[0], [3])
+    index.update({2: [4.0, 0.0, 0.0]}, {})               # moved 1 m > rebuild_shift
+    assert index.tree_size == 3
+    np.testing.assert_array_equal(index.near([4.0, 0.0, 0.0], 0.1)[0], [2])
+
+
+def test_index_arrays_are_read_only_and_empty_index_finds_nothing():
+    index = CentroidIndex(rebuild_shift=0.25)
+    ids, d = index.near([0.0, 0.0, 0.0], 1.0)
+    assert ids.size == 0 and d.size == 0
+    assert index.query([0.0, 0.0, 0.0], math.inf)[0].size == 0
+    index.build([4], [[1.0, 2.0, 3.0]])
+    with pytest.raises(ValueError):
+        index.ids[0] = 5
+    with pytest.raises(ValueError):
+        index.centroids[0, 0] = 0.0
+    with pytest.raises(KeyError):
+        index.update({7: [0.0, 0.0, 0.0]}, {})
+
+
+# ------------------------------------------------------------------------------ observations
+
+def test_prepare_keeps_finite_rows_and_computes_cells_once():
+    cfg = WorldConfig()
+    pts = box_surface([1.0, 0.0, 0.4]).astype(np.float64)
+    pts[::7] = np.nan
+    rec = obs(pts, label='person', track_id=4)
+    rec.stamp = 3.5
+    ob = prepare(rec, cfg, {'person'})
+    finite = pts[np.isfinite(pts).all(axis=1)]
+    assert ob.points.dtype == np.float32 and ob.points.flags.c_contiguous
+    np.testing.assert_array_equal(ob.points, finite.astype(np.float32))
+    np.testing.assert_allclose(ob.centroid, finite.astype(np.float32).mean(axis=0), atol=1e-6)
+    assert ob.centroid.dtype == np.float64 and ob.point_keys.shape == (len(finite),)
+    assert (np.diff(ob.keys) > 0).all() and set(ob.keys) == set(ob.point_keys)
+    assert ob.stamp == 3.5 and ob.dynamic and ob.label == 'person' and ob.track_id == 4
+    assert prepare(rec, cfg, {'person'}, stamp=9.0).stamp == 9.0   # the frame's stamp wins
+
+
+@pytest.mark.parametrize('change,reason', [
+    (dict(points=np.zeros((5, 3))), 'fewer than cleaning.min_points'),
+    (dict(points=np.zeros((10, 2))), 'shape'),
+    (dict(points=np.zeros((300, 3))), 'more than max_observation_points'),
+    (dict(score=float('nan')), 'score'),
+    (dict(label=''), 'without a label'),
+    (dict(label='\udc80'), 'UTF-8'),
+    (dict(stamp=float('inf')), 'stamp'),
+])
+def test_prepare_rejects_with_the_reason(change, reason):
+    cfg = WorldConfig(max_observation_points=200)
+    rec = obs(box_surface([0.0, 0.0, 0.4])[:100])
+    for k, v in change.items():
+        setattr(rec, k, v)
+    with pytest.raises(Rejected, match=reason):
+        prepare(rec, cfg, set())
+    out, rejected = prepare_frame([obs(box_surface([0.0, 0.0, 0.4])[:100]), rec], cfg, set())
+    assert out[0] is not None and out[1] is None and len(rejected) == 1 and reason in rejected[0]
+
+
+# ------------------------------------------------------------------------------ merging
+
+def test_one_place_picks_the_merge_strategy():
+    assert merge.strategy(WorldConfig()) == merge.INCREMENTAL
+    assert merge.strategy(WorldConfig(merge_mode='full')) == merge.FULL
+    no_voxels = CloudFilterConfig(min_points=20, voxel_size=0.0)
+    assert merge.strategy(WorldConfig(cleaning=no_voxels)) == merge.FULL
+
+
+def test_grown_box_keeps_an_enclosing_box_and_grows_otherwise():
+    pts = box_surface([0.0, 0.0, 0.4]).astype(np.float32)
+    obj = MappedObject(id=1, points=pts, centroid=pts.mean(0).astype(float),
+                       box=OrientedBox.empty(), votes={})
+    obj.set_points(pts, None, 0.05)
+    inside = (pts[:10] * 0.5).astype(np.float32)
+    box, hull = merge.grown_box(obj.box, None, obj.points, inside)
+    assert box is obj.box and hull is None
+    outside = pts[:10] + np.float32(1.0)
+    box, hull = merge.grown_box(obj.box, None, obj.points, outside)
+    assert merge.encloses(box, np.vstack([pts, outside]), tol=1e-4)
+    assert hull is not None and merge.encloses(box, hull, tol=1e-4)
+
+
+def test_full_merge_refuses_too_few_points():
+    few = np.zeros((3, 3), np.float32)
+    assert merge.full_merge(few, [few], CloudFilterConfig(min_points=20)) is None
+
+
+# ------------------------------------------------------------------------------ support
+
+def test_support_counts_add_up_and_per_key_counts_fuse():
+    k, c = support.add_counts(None, None, np.array([3, 5]))
+    k, c = support.add_counts(k, c, np.array([5, 9]), 2)
+    assert k.tolist() == [3, 5, 9] and c.tolist() == [1, 3, 2]
+    k2, c2 = support.add_counts(k, c, np.array([1, 9]), np.array([4, 1]))
+    assert k2.tolist() == [1, 3, 5, 9] and c2.tolist() == [4, 1, 3, 3]
+    assert c.tolist() == [1, 3, 2]                  # inputs are not modified
+
+
+def test_reported_cloud_leaves_weak_cells_out():
+    cell = 0.05
+    surface = np.array([[x, y, 0.0] for x in np.arange(0, 0.5, 0.05)
+                        for y in np.arange(0, 0.5, 0.05)], np.float32) + 0.01
+    stray = np.array([[0.26, 0.26, 0.06]], np.float32)     # one cell above the surface
+    pts = np.vstack([surface, stray])
+    keys = occupancy.voxel_keys(surface, cell)
+    k, c = support.add_counts(None, None, keys, 50)
+    k, c = support.add_counts(k, c, occupancy.voxel_keys(stray, cell), 1)
+    out = support.reported_cloud(pts, k, c, 0.1, cell, 20)
+    np.testing.assert_array_equal(out, surface)
+    assert support.reported_cloud(pts, k, c, 0.0, cell, 20) is pts       # off
+    assert support.reported_cloud(pts, k, c, 0.1, cell, 1000) is pts     # too few would be left
+    assert support.reported_cloud(pts, None, None, 0.1, cell, 20) is pts  # not counted
+
+
+def test_world_candidates_are_the_index_answer():
+    world = WorldModel(WorldConfig())
+    world.update([obs(box_surface([0.0, 0.0, 0.4])), obs(box_surface([3.0, 0.0, 0.4]))],
+                 stamp=0.0)
+    ids, d = world.candidates([0.0, 0.0, 0.4], 1.0)
+    assert ids.tolist() == [1] and d[0] < 0.05
+    assert world.candidates([1.5, 0.0, 0.4], 10.0)[0].tolist() == [1, 2]
