@@ -5,6 +5,9 @@ rate: 30.0            # Hz (folder; sim uses sim.rate; realsense uses realsense_
 folder: ''            # 7-Scenes or TUM RGB-D folder (source folder)
 folder_format: auto   # auto | 7scenes | tum
 loop: true            # start the folder again at its end
+register_depth: auto  # auto | on | off: depth re-projected into the colour camera (auto: 7-Scenes yes, TUM no)
+color_intrinsics: []  # colour [fx, fy, cx, cy] px for registration ([] = the format's: 7-Scenes 530.5 530.5 312 239.5)
+world_up: []          # the folder's world "up" [x, y, z]; poses rotated so it is the map's +z ([] = as recorded)
 publish_tf: true      # the source's poses on /tf, /tf_static
 world_frame: map
 odom_frame: odom

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import require_shared
-from semantic_mapping.camera.config import CameraConfig
+from semantic_mapping.camera.config import SEVEN_SCENES_COLOR, CameraConfig
 from semantic_mapping.camera.frames import FolderSource, RealSenseSource, SimSource, SourceError
 from semantic_mapping.sim.simulator import SimConfig
 
@@ -18,7 +18,20 @@ def test_7scenes_folder():
     f = src.frame(3)
     assert f.rgb.shape == (480, 640, 3) and f.rgb.dtype == np.uint8
     assert f.depth.shape == (480, 640) and f.depth.dtype == np.uint16
-    assert (f.intrinsics.fx, f.intrinsics.cx, f.intrinsics.cy) == (585.0, 320.0, 240.0)
+    # 7-Scenes depth is registered to colour: camera_info carries the colour calibration
+    assert src.registered
+    assert [f.intrinsics.fx, f.intrinsics.fy, f.intrinsics.cx, f.intrinsics.cy] == SEVEN_SCENES_COLOR
+    raw = FolderSource(CameraConfig(source='folder', folder=folder, register_depth='off')).frame(3)
+    assert (raw.intrinsics.fx, raw.intrinsics.cx, raw.intrinsics.cy) == (585.0, 320.0, 240.0)
+    assert not np.any(raw.depth == 65535)          # 7-Scenes' "no reading" is 0 here
+    # the registered depth is the raw one shrunk about the colour centre: the colour camera sees
+    # more, so its border has no depth, and a depth pixel's reading moves to its colour pixel
+    assert not f.depth[:, :20].any() and not f.depth[:, -20:].any()
+    v, u = 300, 400
+    uc = int(np.floor(312.0 + 530.5 / 585.0 * (u - 320) + 0.5))
+    vc = int(np.floor(239.5 + 530.5 / 585.0 * (v - 240) + 0.5))
+    if raw.depth[v, u]:
+        assert abs(int(f.depth[vc, uc]) - int(raw.depth[v, u])) <= 30
     assert abs(f.stamp - src.frame(2).stamp - 1.0 / 30.0) < 1e-6
     (tf,) = f.transforms
     assert (tf.parent, tf.child) == ('map', 'camera_color_optical_frame')
@@ -83,3 +96,49 @@ def test_yaml_defaults_match_dataclasses():
     assert dataclasses.asdict(cam) == dataclasses.asdict(CameraConfig())
     sim = config_from_dict(SimConfig, load_yaml(os.path.join(root, 'sim.yaml')))
     assert dataclasses.asdict(sim) == dataclasses.asdict(SimConfig())
+
+
+def _write_7scenes(folder, n=2):
+    import cv2
+    folder.mkdir(exist_ok=True)
+    depth = np.full((48, 64), 1000, np.uint16)
+    depth[0, 0] = 65535
+    for i in range(n):
+        stem = str(folder / ('frame-%06d' % i))
+        cv2.imwrite(stem + '.color.png', np.zeros((48, 64, 3), np.uint8))
+        cv2.imwrite(stem + '.depth.png', depth)
+        T = np.eye(4)
+        T[:3, 3] = [i, 0.0, 0.0]
+        np.savetxt(stem + '.pose.txt', T)
+    np.savetxt(str(folder / 'camera-intrinsics.txt'), [[60.0, 0, 32], [0, 60.0, 24], [0, 0, 1]])
+    return str(folder)
+
+
+def test_7scenes_registration_and_world_up(tmp_path):
+    folder = _write_7scenes(tmp_path / 'f')
+    cfg = CameraConfig(source='folder', folder=folder, color_intrinsics=[30.0, 30.0, 32.0, 24.0],
+                       world_up=[0.0, -1.0, 0.0])
+    f = FolderSource(cfg).frame(1)
+    assert (f.intrinsics.fx, f.intrinsics.cx) == (30.0, 32.0)
+    # half the focal length: the 64 x 48 depth covers the middle 32 x 24 colour pixels
+    assert f.depth[24, 32] == 1000 and f.depth[2, 2] == 0 and f.depth[24, 17] == 1000
+    assert not f.depth[:, :15].any()
+    # up = -y of the folder's world becomes +z of the map: the pose is rotated, not moved along
+    R = f.transforms[0].T[:3, :3]
+    np.testing.assert_allclose(R @ np.array([0.0, -1.0, 0.0]), [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(f.transforms[0].T[:3, 3], [1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_register_on_needs_a_calibration(tmp_path):
+    import cv2
+    from semantic_mapping.camera.frames import SourceError as Err
+    d = os.path.dirname(require_shared('data', 'tum_frame', 'TUM_color.png'))
+    (tmp_path / 'rgb.txt').write_text('1.0 %s/TUM_color.png\n' % d)
+    (tmp_path / 'depth.txt').write_text('1.0 %s/TUM_depth.png\n' % d)
+    assert not FolderSource(CameraConfig(source='folder', folder=str(tmp_path))).registered
+    with pytest.raises(Err, match='color_intrinsics'):
+        FolderSource(CameraConfig(source='folder', folder=str(tmp_path), register_depth='on'))
+    with pytest.raises(ValueError, match='register_depth'):
+        CameraConfig(source='folder', folder=str(tmp_path), register_depth='yes')
+    with pytest.raises(ValueError, match='color_intrinsics'):
+        CameraConfig(source='folder', folder=str(tmp_path), color_intrinsics=[1.0, 2.0])

@@ -11,7 +11,8 @@ from typing import Iterator, List, Optional, Tuple
 import cv2
 import numpy as np
 
-from semantic_mapping.camera.config import CameraConfig
+from semantic_mapping.camera.config import SEVEN_SCENES_COLOR, CameraConfig
+from semantic_mapping.camera.registration import register_depth, up_rotation
 from semantic_mapping.geometry import CameraIntrinsics, make_transform, quaternion_to_rotation
 
 
@@ -138,7 +139,11 @@ class FolderSource(FrameSource):
       image by nearest stamp; intrinsics fx=fy=525, cx=319.5, cy=239.5 unless
       ``camera.json`` / ``camera_primesense.json`` gives an ``intrinsic_matrix``.
 
-    Poses go on tf as ``world_frame -> optical_frame``.
+    7-Scenes depth (raw Kinect, not registered to colour; 65535 = no reading) is re-projected
+    into the colour camera (``register_depth``, calibration ``color_intrinsics``, by default
+    :data:`~semantic_mapping.camera.config.SEVEN_SCENES_COLOR`), so both images share the colour
+    intrinsics that camera_info carries. Poses go on tf as ``world_frame -> optical_frame``,
+    rotated so that ``world_up`` is +z when it is given.
     """
 
     def __init__(self, cfg: CameraConfig, start_time: float = 1700000000.0):
@@ -157,6 +162,18 @@ class FolderSource(FrameSource):
             self._load_tum(folder)
         if not self._items:
             raise SourceError('no frames found in %s (format %s)' % (folder, self.format))
+        mode = cfg.register_depth
+        self.registered = mode == 'on' or (mode == 'auto' and self.format == '7scenes')
+        self._color_K = self._K
+        if self.registered:
+            c = list(cfg.color_intrinsics) or (SEVEN_SCENES_COLOR if self.format == '7scenes'
+                                               else [])
+            if not c:
+                raise SourceError("register_depth 'on' for a %s folder needs color_intrinsics "
+                                  "[fx, fy, cx, cy] (the colour camera's calibration)"
+                                  % self.format)
+            self._color_K = np.array([[c[0], 0.0, c[2]], [0.0, c[1], c[3]], [0.0, 0.0, 1.0]])
+        self._R_up = up_rotation(cfg.world_up) if cfg.world_up else None
 
     def _load_7scenes(self, folder: str) -> None:
         colours = sorted(glob.glob(os.path.join(folder, 'frame-*.color.*')))
@@ -227,11 +244,21 @@ class FolderSource(FrameSource):
         if depth.shape != (h, w):
             raise SourceError('%s is %dx%d but the colour image is %dx%d'
                               % (dpath, depth.shape[1], depth.shape[0], w, h))
-        K = self._K
-        intr = CameraIntrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), w, h)
+        if self.format == '7scenes':
+            depth = np.where(depth == 65535, np.uint16(0), depth)   # 7-Scenes' "no reading"
+        intr = _intrinsics(self._color_K, w, h)
+        if self.registered:
+            depth = register_depth(depth, _intrinsics(self._K, w, h), intr)
+        if pose is not None and self._R_up is not None:
+            pose = make_transform(self._R_up, np.zeros(3)) @ pose
         tfs = [FrameTransform(self.cfg.world_frame, self.cfg.optical_frame, pose)] if pose is not None else []
         return CameraFrame(index=index, stamp=stamp, rgb=np.ascontiguousarray(bgr[:, :, ::-1]), depth=depth,
                            intrinsics=intr, frame_id=self.cfg.optical_frame, transforms=tfs)
+
+
+def _intrinsics(K: np.ndarray, width: int, height: int) -> CameraIntrinsics:
+    return CameraIntrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
+                            width, height)
 
 
 class RealSenseSource(FrameSource):
