@@ -113,6 +113,8 @@ def solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------- helpers
 
 def tlwh_to_xyah(tlwh: np.ndarray) -> np.ndarray:
+    """(4,) box x, y (top-left), w, h in pixels -> (4,) float64 Kalman measurement cx, cy
+    (pixels), aspect w / h, h (pixels; at least 1e-6, so the aspect stays finite)."""
     x, y, w, h = (float(v) for v in tlwh)
     h = max(h, 1e-6)
     return np.array([x + w / 2, y + h / 2, w / h, h])
@@ -169,7 +171,19 @@ TRACKED, LOST, REMOVED = 'tracked', 'lost', 'removed'
 
 @dataclasses.dataclass
 class Track:
-    """One tracklet. ``instance`` is the detection it was last associated with."""
+    """One tracklet.
+
+    Attributes:
+        track_id: ID, unique for the tracker's life (from 1).
+        mean: (8,) float64 Kalman state cx, cy, aspect, h and their velocities per frame
+            (pixels, pixels/frame).
+        cov: (8, 8) float64 state covariance.
+        instance: the detection it was last associated with.
+        state: ``tracked``, ``lost`` or ``removed``.
+        is_activated: confirmed (matched in a second frame, or started on the first frame).
+        start_frame, frame_id: tracker frame numbers of its start and of its last match.
+        tracklet_len: frames matched since it started or was re-found.
+    """
 
     track_id: int
     mean: np.ndarray
@@ -183,10 +197,12 @@ class Track:
 
     @property
     def xyxy(self) -> np.ndarray:
+        """(4,) float64 x1, y1, x2, y2 in pixels of the Kalman state (the predicted box)."""
         return xyah_to_xyxy(self.mean)
 
     @property
     def class_id(self) -> int:
+        """Class id of the detection last associated with the track."""
         return self.instance.class_id
 
 

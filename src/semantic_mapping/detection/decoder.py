@@ -135,6 +135,7 @@ class Decoded:
 
     @staticmethod
     def empty(nonfinite: int = 0) -> 'Decoded':
+        """No detections (arrays of length 0 with the dtypes above), ``nonfinite`` dropped."""
         return Decoded(np.zeros((0, 4), np.float32), np.zeros(0, np.float32),
                        np.zeros(0, np.int64), np.zeros((0, 4), np.int64), [], nonfinite)
 

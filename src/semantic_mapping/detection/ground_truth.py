@@ -14,7 +14,7 @@ from typing import Dict, List, Optional
 import numpy as np
 from scipy import ndimage
 
-from semantic_mapping.detection.backend import Backend
+from semantic_mapping.detection.base import Backend
 from semantic_mapping.detection.config import GroundTruthConfig  # noqa: F401 (re-exported)
 from semantic_mapping.sim.coco import COCO_IDS, COCO_NAMES, INSTANCE_FACTOR
 from semantic_mapping.timing import StageStats
@@ -93,20 +93,33 @@ def _crop(full: np.ndarray, cid: int, score: float) -> Optional[Instance]:
 
 
 class GroundTruthBackend(Backend):
-    """Backend with ``needs_instance_mask = True`` (the node subscribes ``~instance_mask``)."""
+    """The ``ground_truth`` backend: the simulator's instances, optionally made detector-like.
+
+    ``needs_instance_mask = True``: the node subscribes ``~instance_mask`` and passes it to
+    :meth:`infer`. With every imperfection of ``cfg`` at 0, the output is exactly
+    :func:`instances_from_mask`'s (score 1.0); otherwise the same ``cfg.seed`` gives the same
+    imperfections for the same frames.
+
+    Attributes (besides :class:`~semantic_mapping.detection.base.Backend`'s):
+        cfg: the :class:`GroundTruthConfig` (imperfection probabilities, pixels, score model).
+        names: the COCO class names (index = COCO class id).
+        rng: ``numpy.random.Generator`` seeded from ``cfg.seed``; every random choice draws
+            from it, in frame order.
+    """
 
     needs_instance_mask = True
 
     def __init__(self, cfg: Optional[GroundTruthConfig] = None, stats: Optional[StageStats] = None):
+        super().__init__(stats)
         self.cfg = cfg or GroundTruthConfig()
-        self.stats = stats
         self.names = list(COCO_NAMES)
-        self.notes = []
         self.rng = np.random.default_rng([int(self.cfg.seed), 0x6D7])
         self._fps: List[list] = []  # [class_id, x, y, w, h, frames_left]
         self._seen: List[int] = []
 
     def describe(self) -> str:
+        """One line for the start-up log: the imperfections (pixels, probabilities, score
+        mean +- std)."""
         c = self.cfg
         return ('ground_truth backend: instances from ~instance_mask; dilation %d px, jitter %.2f, '
                 'miss %.2f, false positives %.2f/frame, confusion %.2f, score %.2f+-%.2f'
@@ -136,6 +149,23 @@ class GroundTruthBackend(Backend):
         return _crop(full, inst.class_id, inst.score)
 
     def infer(self, rgb: np.ndarray, instance_mask: Optional[np.ndarray]) -> List[Instance]:
+        """Instances of one frame from its instance image.
+
+        Args:
+            rgb: (H, W, 3) uint8 RGB image or None; only its size is checked.
+            instance_mask: (H, W) integer instance image, (class_id + 1) * 1000 + index.
+
+        Returns:
+            Untracked instances in instance-value order (misses left out, classes confused,
+            masks grown / shrunk / jittered as ``cfg`` says), then this frame's false
+            positives (elliptic masks, scores ~N(0.45, 0.1) clipped to [score_min, 0.9]);
+            boxes (x, y, w, h) int pixels, masks (h, w) bool cropped to their boxes; true
+            instances score ``score_mean``, or with ``score_std`` > 0 ~N(score_mean,
+            score_std) clipped to [score_min, 1].
+
+        Raises:
+            ValueError: no instance mask, or its size differs from ``rgb``'s.
+        """
         if instance_mask is None:
             raise ValueError('the ground_truth backend needs the instance mask '
                              '(/camera/ground_truth/instance_mask, 32SC1) of every colour image')

@@ -6,7 +6,7 @@ from typing import List, Optional
 
 import numpy as np
 
-from semantic_mapping.detection.backend import Backend
+from semantic_mapping.detection.base import Backend
 from semantic_mapping.detection.bytetrack import ByteTracker
 from semantic_mapping.detection.config import TrackerConfig
 from semantic_mapping.timing import StageStats

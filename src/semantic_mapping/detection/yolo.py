@@ -254,6 +254,8 @@ class YoloSegmenter:
 
     # ------------------------------------------------------------------------------ per frame
     def letterbox(self, height: int, width: int) -> Letterbox:
+        """The letterbox of a ``height`` x ``width`` pixel image into the model input (one per
+        image size, cached)."""
         key = (int(height), int(width))
         lb = self._lb_cache.get(key)
         if lb is None:
