@@ -1,8 +1,10 @@
 """offline_mapper core (semantic_mapping.ros.offline): a simulator bag mapped without a master,
-with the nodes' per-frame code; deterministic; objects where the scene has them."""
+with the nodes' per-frame code: the objects the simulator's ground truth has, where it has
+them; the same map from the same bag, byte for byte; a timing summary with the run's numbers."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -15,6 +17,7 @@ from semantic_mapping.detection.config import DetectionConfig
 from semantic_mapping.mapping import MappingConfig
 from semantic_mapping.ros.bag_writer import record_frames
 from semantic_mapping.ros.offline import OfflineMapper, StampPairer
+from semantic_mapping.sim.coco import INSTANCE_FACTOR
 from semantic_mapping.sim.simulator import SimConfig
 from semantic_mapping.types import OrientedBox
 from semantic_mapping.world import WorldConfig, load_map
@@ -25,10 +28,28 @@ SMALL = dict(width=320, height=240, fx=307.5, fy=307.5, cx=159.5, cy=119.5, rate
 
 @pytest.fixture(scope='module')
 def sim_bag(tmp_path_factory):
+    """The bag (15 frames of the lab scene at 320x240, 10 Hz), its scene and, per instance
+    value, the pixel count of the instance in each frame that shows it (from the simulator's
+    instance images, the ground truth the ground-truth backend reads)."""
     path = str(tmp_path_factory.mktemp('offline') / 'lab.bag')
     src = SimSource(CameraConfig(sim=SimConfig(**SMALL)), seconds=1.5)
     record_frames(src, path, len(src))
-    return path, src.sim.scene
+    pixels = {}
+    for i in range(len(src)):
+        values, counts = np.unique(src.frame(i).instance_mask, return_counts=True)
+        for v, n in zip(values.tolist(), counts.tolist()):
+            if v >= INSTANCE_FACTOR:
+                pixels.setdefault(v, []).append(n)
+    return path, src.sim.scene, pixels
+
+
+@pytest.fixture(scope='module')
+def mapped(sim_bag, tmp_path_factory):
+    """One run over the bag: (mapper, result, saved map directory, the saved objects)."""
+    out = str(tmp_path_factory.mktemp('mapped') / 'map')
+    m = mapper()
+    res = m.run(sim_bag[0], out, progress=False)
+    return m, res, out, load_map(out)
 
 
 def mapper():
@@ -41,34 +62,97 @@ def inside(c, box: OrientedBox, margin: float) -> bool:
     return bool((np.abs(local) <= np.asarray(box.extent) / 2.0 + margin).all())
 
 
-def test_maps_the_scene_objects_deterministically(sim_bag, tmp_path):
-    bag, scene = sim_bag
-    m = mapper()
-    res = m.run(bag, str(tmp_path / 'a'), progress=False)
+def fraction_inside(points, box: OrientedBox, margin: float) -> float:
+    """Fraction of the (N, 3) points (metres) inside ``box`` grown by ``margin`` metres."""
+    local = (np.asarray(points, np.float64) - box.center) @ np.asarray(box.R)
+    return float((np.abs(local) <= np.asarray(box.extent) / 2.0 + margin).all(axis=1).mean())
+
+
+def test_maps_the_scene_objects_where_the_simulator_has_them(sim_bag, mapped):
+    _, scene, pixels = sim_bag
+    _, res, _, objs = mapped
     assert res.frames == 15 and res.mapped == 15 and not res.dropped
-    objs = load_map(str(tmp_path / 'a'))
-    assert len(objs) >= 3
-    for o in objs:      # every object lies in a true object's box of its label
-        assert any(s.label == o.label and inside(o.centroid, s.box, 0.1) for s in scene.objects), \
-            (o.label, o.centroid)
-    assert set(res.stage_seconds) >= {'read', 'detection', 'mapping', 'world'}
+    assert res.objects == len(objs) and res.confirmed == sum(o.confirmed for o in objs)
+    # each object is one true object of its label: its centroid in that object's box and at
+    # least 90 % of its points within 5 cm of it (the depth is noisy), in no other's box
+    truth = {}
+    for o in objs:
+        owners = [s for s in scene.objects
+                  if s.label == o.label and fraction_inside(o.points, s.box, 0.05) >= 0.9]
+        assert len(owners) == 1, (o.id, o.label, o.centroid, [s.index for s in owners])
+        assert inside(o.centroid, owners[0].box, 0.1), (o.label, o.centroid)
+        truth[o.id] = owners[0].instance_value
+    confirmed = [truth[o.id] for o in objs if o.confirmed]
+    assert len(confirmed) == len(set(confirmed)), 'a true object mapped twice: %s' % confirmed
+    # every object the camera sees well (in 2/3 of the frames, once over 2 % of the image) is
+    # a confirmed object of the map; these are the lab's two chairs and table nearest the path
+    image = SMALL['width'] * SMALL['height']
+    well_seen = sorted(v for v, n in pixels.items() if len(n) >= 10 and max(n) >= 0.02 * image)
+    assert len(well_seen) == 3
+    assert sorted(confirmed) == well_seen
+    by_value = {s.instance_value: s for s in scene.objects}
+    assert sorted(by_value[v].label for v in well_seen) == ['chair', 'chair', 'dining table']
+
+
+def test_stage_times(mapped):
+    _, res, _, _ = mapped
+    assert list(res.stage_seconds) == ['read', 'detection', 'mapping', 'world', 'clean_up']
     assert set(res.stage_cpu_seconds) == set(res.stage_seconds)
     assert all(0.0 <= res.stage_cpu_seconds[k] <= res.stage_seconds[k] + 0.05
                for k in res.stage_seconds)
     assert res.stage_cpu_seconds['mapping'] > 0.0
-    assert 'frames' in m.timing_summary(res)
-    mapper().run(bag, str(tmp_path / 'b'), progress=False)
-    with open(str(tmp_path / 'a' / 'objects.json')) as fa, \
-            open(str(tmp_path / 'b' / 'objects.json')) as fb:
-        assert json.load(fa) == json.load(fb)
-    for o in objs:
-        with open(str(tmp_path / 'a' / ('object_%d.ply' % o.id)), 'rb') as fa, \
-                open(str(tmp_path / 'b' / ('object_%d.ply' % o.id)), 'rb') as fb:
-            assert fa.read() == fb.read()
+    assert 0.0 < sum(res.stage_seconds.values()) <= res.seconds
+
+
+def test_timing_summary_reports_the_run(sim_bag, mapped):
+    _, _, pixels = sim_bag
+    m, res, out, objs = mapped
+    lines = m.timing_summary(res).splitlines()
+    head = re.match(r'^(\d+) frames \(([\d.]+) s of bag\) in ([\d.]+) s: ([\d.]+) frames/s, '
+                    r'([\d.]+)x real time; (\d+) mapped, dropped (.+)$', lines[0])
+    assert head, lines[0]
+    frames, bag_s, run_s, fps, speed, n_mapped, dropped = head.groups()
+    assert (int(frames), int(n_mapped), dropped) == (15, 15, 'none')
+    assert float(bag_s) == pytest.approx(1.4, abs=1e-9)        # 15 frames at 10 Hz
+    assert float(run_s) == pytest.approx(res.seconds, abs=0.051)
+    assert float(fps) == pytest.approx(15 / res.seconds, abs=0.051)
+    assert float(speed) == pytest.approx(res.bag_seconds / res.seconds, abs=0.0051)
+    assert lines[1].split() == ['stage', 'total', 's', 'ms/frame', 'CPU', 'ms/frame']
+    stages = lines[2:2 + len(res.stage_seconds)]
+    assert [ln.split()[0] for ln in stages] == list(res.stage_seconds)
+    for ln in stages:
+        name, total, per_frame, cpu_per_frame = ln.split()
+        assert float(total) == pytest.approx(res.stage_seconds[name], abs=0.0051), ln
+        assert float(per_frame) == pytest.approx(1e3 * res.stage_seconds[name] / 15,
+                                                 abs=0.0051), ln
+        assert float(cpu_per_frame) == pytest.approx(
+            1e3 * res.stage_cpu_seconds[name] / 15, abs=0.0051), ln
+    parts = dict(ln.split(': ', 1) for ln in lines[2 + len(res.stage_seconds):-1])
+    assert sorted(parts) == ['detection', 'mapping', 'world']
+    counters = {k: dict(kv.split('=') for kv in v.split(', ') if '=' in kv)
+                for k, v in parts.items()}
+    # the exact backend detects every visible instance of every frame
+    assert counters['detection'] == {'frames': '15',
+                                     'detections': str(sum(len(n) for n in pixels.values()))}
+    assert counters['world']['frames'] == '15'
+    assert lines[-1] == 'map: %d objects (%d confirmed) in %s' % (
+        len(objs), sum(o.confirmed for o in objs), out)
+
+
+def test_the_same_bag_twice_gives_identical_maps(sim_bag, mapped, tmp_path):
+    _, _, first, _ = mapped
+    again = str(tmp_path / 'again')
+    mapper().run(sim_bag[0], again, progress=False)
+    names = sorted(os.listdir(first))
+    assert names == sorted(os.listdir(again)) and 'objects.json' in names and len(names) > 3
+    for name in names:   # the index and every object's cloud, byte for byte
+        with open(os.path.join(first, name), 'rb') as fa, \
+                open(os.path.join(again, name), 'rb') as fb:
+            assert fa.read() == fb.read(), name
 
 
 def test_max_frames_and_a_missing_topic(sim_bag, tmp_path):
-    bag, _ = sim_bag
+    bag = sim_bag[0]
     assert mapper().run(bag, '', progress=False, max_frames=4).frames == 4
     onnx_like = mapper()
     onnx_like.topics.instance_mask = '/no/such/topic'
@@ -77,7 +161,7 @@ def test_max_frames_and_a_missing_topic(sim_bag, tmp_path):
 
 
 def test_cli(sim_bag, tmp_path):
-    bag, _ = sim_bag
+    bag = sim_bag[0]
     out = subprocess.run([sys.executable, os.path.join(ROOT, 'tools', 'offline_mapper'), '--bag',
                           bag, '--out', str(tmp_path / 'm'), '--detector', 'ground_truth',
                           '--no-progress'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -114,7 +198,7 @@ def test_stamp_pairer_takes_the_nearest_within_slop():
 
 
 def test_one_pass_reading_checks_types_and_lookahead(sim_bag, tmp_path):
-    bag, _ = sim_bag
+    bag = sim_bag[0]
     wrong = mapper()
     wrong.topics.depth = '/tf'                 # a TFMessage topic where an Image is expected
     with pytest.raises(ValueError, match='/tf holds tf2_msgs/TFMessage messages, expected '
