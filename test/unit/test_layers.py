@@ -299,7 +299,8 @@ PLANTED = {
     'pkg/__init__.py': '',
     'pkg/base.py': 'X = 1\n',
     'pkg/a.py': 'from .b import g\n\n\ndef f():\n    return g()\n',
-    'pkg/b.py': 'def g():\n    from pkg import c  # deferred: still a dependency\n    return c.h()\n',
+    'pkg/b.py': 'def g():\n    from pkg import c  # deferred: still a dependency\n'
+                '    return c.h()\n',
     'pkg/c.py': 'from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from . import a\n\n\n'
                 'def h():\n    return 1\n',
     'pkg/sub/__init__.py': 'from .d import D\n',

@@ -55,9 +55,9 @@ class OnnxBackend(Backend):
         warnings = []
         if decoded.nonfinite:
             warnings.append('the network output %d NaN or infinite values (anchors or mask '
-                            'prototypes) this frame; they were dropped. A healthy YOLOv8-seg export never does this: '
-                            're-export the model (tools/export_model) or check an fp16/TensorRT '
-                            'conversion' % decoded.nonfinite)
+                            'prototypes) this frame; they were dropped. A healthy YOLOv8-seg '
+                            'export never does this: re-export the model (tools/export_model) '
+                            'or check an fp16/TensorRT conversion' % decoded.nonfinite)
         if decoded.capped:
             warnings.append('this frame reached ~max_detections (%d) with more candidates left; '
                             'kept the %d highest-scoring (raise ~max_detections, or '
@@ -78,6 +78,6 @@ class OnnxBackend(Backend):
         count, execution providers and the class allow-list."""
         m = self.model
         return ('onnx backend: %s, input %dx%d, stride %d, %d classes, providers %s%s'
-                % (os.path.realpath(self.cfg.model_path), m.input_size[1], m.input_size[0], m.stride,
-                   m.num_classes, ', '.join(m.providers),
+                % (os.path.realpath(self.cfg.model_path), m.input_size[1], m.input_size[0],
+                   m.stride, m.num_classes, ', '.join(m.providers),
                    ', classes %s' % self.cfg.classes if self.cfg.classes else ''))
