@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
-"""rostest: DetectionArrays into the mapping node (static tf, simulated time) -> ObjectArrays."""
+"""rostest: DetectionArrays into the mapping node (static tf, simulated time) -> ObjectArrays.
+
+Each test stands alone (its own stamps, counters read against its own start): any order."""
 
 import threading
 import time
@@ -78,15 +80,22 @@ def frame(stamp, instances, depth_m=2.0, frame_id='camera_color_optical_frame', 
 
 
 class MappingTest(unittest.TestCase):
+    """Each test stands alone and runs in any order: :meth:`setUp` moves simulated time 5 s past
+    everything sent before (every test sends stamps within 4 s of its :attr:`t0`), puts the
+    moving camera back, forgets the received ObjectArrays and takes a fresh diagnostics snapshot
+    that the test's counters are read against. The class holds only the connections."""
+
     @classmethod
     def setUpClass(cls):
-        cls.clock = SimClock(100.0)
+        cls.clock = SimClock(1000.0)
+        cls.cv = threading.Condition()
         cls.received = []
         cls.diag = {}
-        cls.cv = threading.Condition()
+        cls.diag_stamp = 0.0
+        cls.diag_count = 0
         cls.pub = rospy.Publisher('/detection_results', DetectionArray, queue_size=5)
         cls.sub = rospy.Subscriber('/objects', ObjectArray, cls._on_objects)
-        rospy.Subscriber('/diagnostics', DiagnosticArray, cls._on_diag)
+        cls.diag_sub = rospy.Subscriber('/diagnostics', DiagnosticArray, cls._on_diag)
         # both directions connected to the mapping node before the first frame
         deadline = time.monotonic() + 30.0
         while (cls.pub.get_num_connections() == 0 or cls.sub.get_num_connections() == 0) \
@@ -109,7 +118,33 @@ class MappingTest(unittest.TestCase):
             if s.name == '/mapping':
                 with cls.cv:
                     cls.diag = {kv.key: kv.value for kv in s.values}
+                    cls.diag_stamp = msg.header.stamp.to_sec()
+                    cls.diag_count += 1
                     cls.cv.notify_all()
+
+    def setUp(self):
+        self.clock.moving_x = 0.5
+        self.t0 = self.clock.now() + 5.0
+        self.clock.set(self.t0)
+        with self.cv:
+            del self.received[:]
+        # a second of simulated time later, whatever an earlier test sent has been counted (a
+        # timer catching up after the jump forward publishes at once: count time, not messages)
+        self.base = self.fresh_diagnostics(self.t0 + 1.0)
+
+    def fresh_diagnostics(self, not_before, timeout=15.0):
+        """The mapping node's counters (name -> int) from the first /diagnostics status that
+        arrives from now on stamped ``not_before`` (simulated seconds) or later."""
+        deadline = time.monotonic() + timeout
+        with self.cv:
+            start = self.diag_count
+            while not (self.diag_count > start and self.diag_stamp >= not_before) \
+                    and time.monotonic() < deadline:
+                self.cv.wait(0.2)
+            self.assertTrue(self.diag_count > start and self.diag_stamp >= not_before,
+                            'no /diagnostics from /mapping stamped after %.2f s in %.0f s'
+                            % (not_before, timeout))
+            return {k: int(v) for k, v in self.diag.items() if v.lstrip('-').isdigit()}
 
     def send(self, msg, timeout=15.0):
         """Publish a DetectionArray; the ObjectArray with its stamp, or None after ``timeout``."""
@@ -125,16 +160,17 @@ class MappingTest(unittest.TestCase):
         return None
 
     def counter(self, name, at_least, timeout=15.0):
+        """Wait until counter ``name`` rose by ``at_least`` since :meth:`setUp`; the rise."""
         deadline = time.monotonic() + timeout
-        value = None
+        rise = None
         with self.cv:
             while time.monotonic() < deadline:
-                value = int(self.diag.get(name, -1))
-                if value >= at_least:
-                    return value
+                rise = int(self.diag.get(name, -1)) - self.base.get(name, 0)
+                if rise >= at_least:
+                    return rise
                 self.cv.wait(0.2)
-        self.fail('counter %s = %s after %.0f s, expected >= %d (diagnostics: %s)'
-                  % (name, value, timeout, at_least, self.diag))
+        self.fail('counter %s rose by %s in %.0f s, expected >= %d (at the start: %s, now: %s)'
+                  % (name, rise, timeout, at_least, self.base.get(name), self.diag.get(name)))
 
     def check_world_points(self, obj, x, y, w, h, depth_m=2.0, camera_x=0.5):
         pts = cloud_to_points(obj.cloud)
@@ -152,9 +188,10 @@ class MappingTest(unittest.TestCase):
         np.testing.assert_allclose([c.x, c.y, c.z], R_WC @ cam + [camera_x, 0.0, 1.2], atol=0.03)
 
     def test_1_objects_in_world_frame(self):
-        msg = frame(100.5, [box(100, 120, 120, 100, 'tv', 3), box(400, 260, 90, 80, 'chair', 8)])
+        msg = frame(self.t0 + 0.5, [box(100, 120, 120, 100, 'tv', 3),
+                                    box(400, 260, 90, 80, 'chair', 8)])
         out = self.send(msg)
-        self.assertIsNotNone(out, 'no ObjectArray for the frame at 100.5 s')
+        self.assertIsNotNone(out, 'no ObjectArray for the frame at t0 + 0.5 s')
         self.assertEqual(out.header.frame_id, 'map')
         self.assertEqual(out.header.stamp, msg.header.stamp)
         self.assertEqual([o.label for o in out.objects], ['tv', 'chair'])
@@ -163,33 +200,33 @@ class MappingTest(unittest.TestCase):
             self.assertEqual(o.header.frame_id, 'map')
             self.assertEqual(o.id, 0)
             self.check_world_points(o, x, y, w, h)
-        self.assertEqual(self.counter('frames_published', 1), int(self.diag['frames_published']))
+        self.assertEqual(self.counter('frames_published', 1), 1)
+        self.assertEqual(self.counter('objects_published', 2), 2)
 
     def test_2_bad_frames_dropped_node_goes_on(self):
-        bad = frame(101.0, [box(10, 10, 50, 50, 'cup', 1)])
+        bad = frame(self.t0 + 1.0, [box(10, 10, 50, 50, 'cup', 1)])
         bad.camera_info.width, bad.camera_info.height = 1280, 720  # depth/colour size mismatch
         self.assertIsNone(self.send(bad, timeout=3.0))
         self.counter('frames_dropped_bad_input', 1)
-        zero_f = frame(101.2, [box(10, 10, 50, 50, 'cup', 1)])
+        zero_f = frame(self.t0 + 1.2, [box(10, 10, 50, 50, 'cup', 1)])
         zero_f.camera_info.K = [0.0] * 9
         self.assertIsNone(self.send(zero_f, timeout=3.0))
         self.counter('frames_dropped_bad_input', 2)
-        no_tf = frame(101.4, [box(10, 10, 50, 50, 'cup', 1)], frame_id='unknown_optical_frame')
+        no_tf = frame(self.t0 + 1.4, [box(10, 10, 50, 50, 'cup', 1)],
+                      frame_id='unknown_optical_frame')
         self.assertIsNone(self.send(no_tf, timeout=3.0))
         self.counter('frames_dropped_no_transform', 1)
-        good = frame(101.6, [box(300, 200, 60, 60, 'cup', 1)])
+        good = frame(self.t0 + 1.6, [box(300, 200, 60, 60, 'cup', 1)])
         out = self.send(good)
         self.assertIsNotNone(out, 'the node stopped mapping after bad frames')
         self.check_world_points(out.objects[0], 300, 200, 60, 60)
 
     def test_2_5_burst_newest_wins(self):
-        with self.cv:
-            self.received = type(self).received = []
         insts = [box(20 + 120 * i, 100, 110, 200, 'chair', 10 + i) for i in range(5)]
-        stamps = [102.0 + 0.01 * i for i in range(20)]
+        stamps = [self.t0 + 2.0 + 0.01 * i for i in range(20)]
         for t in stamps:  # far faster than the node maps them
             self.pub.publish(frame(t, insts))
-        last = self.send(frame(102.5, insts))
+        last = self.send(frame(self.t0 + 2.5, insts))
         self.assertIsNotNone(last, 'the newest frame of a burst was not mapped')
         self.assertEqual(len(last.objects), 5)
         time.sleep(1.0)
@@ -204,28 +241,31 @@ class MappingTest(unittest.TestCase):
                 d = dict(self.diag)
             n = {k: int(d.get(k, -1)) for k in ('frames_received', 'frames_published',
                                                  'frames_dropped_busy', 'frames_dropped_bad_input',
-                                                 'frames_dropped_no_transform')}
+                                                 'frames_dropped_no_transform',
+                                                 'frames_dropped_duplicate')}
             if n['frames_received'] == n['frames_published'] + n['frames_dropped_busy'] \
                     + n['frames_dropped_bad_input'] + n['frames_dropped_no_transform'] \
-                    and n['frames_dropped_busy'] >= 1:
+                    + n['frames_dropped_duplicate'] \
+                    and n['frames_dropped_busy'] - self.base['frames_dropped_busy'] >= 1:
                 return
             time.sleep(0.2)
-        self.fail('frame counters do not add up after a burst: %s' % n)
+        self.fail('frame counters do not add up after a burst, or no frame was dropped busy: '
+                  '%s (at the start: %s)' % (n, self.base))
 
     def test_2_7_malformed_input_then_good_frame(self):
         # issue 8: malformed messages from a careless publisher; the node drops or trims them,
         # counts them, and maps the next good frame
-        base = int(self.counter('frames_dropped_bad_input', 0))
-        enc = frame(103.0, [box(10, 10, 50, 50, 'cup', 1)])
+        enc = frame(self.t0 + 3.0, [box(10, 10, 50, 50, 'cup', 1)])
         enc.depth.encoding = 'rgb8'
         self.assertIsNone(self.send(enc, timeout=3.0))
-        trunc = frame(103.1, [box(10, 10, 50, 50, 'cup', 1)])
+        trunc = frame(self.t0 + 3.1, [box(10, 10, 50, 50, 'cup', 1)])
         trunc.depth.data = trunc.depth.data[:1000]
         self.assertIsNone(self.send(trunc, timeout=3.0))
-        self.counter('frames_dropped_bad_input', base + 2)
+        self.counter('frames_dropped_bad_input', 2)
         # a NaN score and a mask that does not fit its box: only those two are left out
-        mixed = frame(103.2, [box(10, 10, 50, 50, 'nan', 1), box(100, 100, 40, 40, 'misfit', 2),
-                              box(300, 200, 60, 60, 'cup', 3)])
+        mixed = frame(self.t0 + 3.2, [box(10, 10, 50, 50, 'nan', 1),
+                                      box(100, 100, 40, 40, 'misfit', 2),
+                                      box(300, 200, 60, 60, 'cup', 3)])
         mixed.detections[0].score = float('nan')
         mixed.detections[1].box.width = 30
         out = self.send(mixed)
@@ -238,49 +278,63 @@ class MappingTest(unittest.TestCase):
         many = [Instance(class_id=1, label='speck', score=0.5 + (k % 50) / 100.0,
                          box=(20 + 30 * (k % 20), 20 + 30 * (k // 20), 10, 10),
                          mask=np.ones((10, 10), bool), track_id=k) for k in range(300)]
-        out = self.send(frame(103.4, many))
+        out = self.send(frame(self.t0 + 3.4, many))
         self.assertIsNotNone(out, 'no ObjectArray for a frame with 300 detections')
         self.assertLessEqual(len(out.objects), 100)
         self.counter('objects_dropped_too_many', 200)
         # the same frame twice: mapped once
-        again = frame(103.6, [box(300, 200, 60, 60, 'cup', 3)])
+        again = frame(self.t0 + 3.6, [box(300, 200, 60, 60, 'cup', 3)])
         self.assertIsNotNone(self.send(again))
         self.pub.publish(again)
         self.counter('frames_dropped_duplicate', 1)
-        good = frame(103.8, [box(200, 150, 80, 80, 'book', 4)])
+        good = frame(self.t0 + 3.8, [box(200, 150, 80, 80, 'book', 4)])
         out = self.send(good)
         self.assertIsNotNone(out, 'the node stopped mapping after malformed input')
         self.check_world_points(out.objects[0], 200, 150, 80, 80)
 
-    def test_3_bag_loop(self):
-        # a moving camera (dynamic tf) before the loop
+    def jump_back(self, seconds, moving_x=None):
+        """Map a frame of the moving camera, then move simulated time ``seconds`` back (as
+        ``rosbag play --loop`` starts over), the moving camera to ``moving_x`` (m) if given;
+        returns the new time once the clock is 0.35 s past it."""
+        # setUp waited until t0 + 1: the pose of the last second is this test's
         before = frame(self.clock.now() - 0.3, [box(200, 150, 80, 80, 'book', 4)],
                        frame_id=MOVING)
         out = self.send(before)
         self.assertIsNotNone(out, 'no ObjectArray for a camera on /tf')
-        self.check_world_points(out.objects[0], 200, 150, 80, 80, camera_x=0.5)
-        # rosbag play --loop starts over: time jumps back, the pose differs at the new times
-        self.clock.moving_x = 1.5
-        self.clock.set(20.0)
+        self.check_world_points(out.objects[0], 200, 150, 80, 80, camera_x=self.clock.moving_x)
+        if moving_x is not None:
+            self.clock.moving_x = moving_x
+        back = self.clock.now() - seconds
+        self.clock.set(back)
         time.sleep(0.5)
-        self.assertGreater(self.clock.now(), 20.35)
-        after = frame(20.2, [box(200, 150, 80, 80, 'book', 4)], frame_id=MOVING, depth_m=1.5)
+        self.assertGreater(self.clock.now(), back + 0.35)
+        return back
+
+    def test_3_bag_loop(self):
+        # the pose differs at the new times, so a buffer that kept the first pass would either
+        # drop the frames (tf2 ignores transforms older than it holds) or map them wrongly
+        back = self.jump_back(80.0, moving_x=1.5)
+        after = frame(back + 0.2, [box(200, 150, 80, 80, 'book', 4)], frame_id=MOVING,
+                      depth_m=1.5)
         out = self.send(after)
         self.assertIsNotNone(out, 'no ObjectArray after time jumped back: the tf buffer still '
                                   'held the transforms of the first pass')
         self.check_world_points(out.objects[0], 200, 150, 80, 80, depth_m=1.5, camera_x=1.5)
         # and the static camera still works (static transforms survive the clear)
-        out = self.send(frame(20.3, [box(300, 200, 60, 60, 'cup', 1)]))
+        out = self.send(frame(back + 0.3, [box(300, 200, 60, 60, 'cup', 1)]))
         self.assertIsNotNone(out, 'the static transform was lost when the buffer was cleared')
         self.check_world_points(out.objects[0], 300, 200, 60, 60)
 
     def test_4_diagnostics_survive_the_time_jump(self):
-        # runs after test_3's jump back: the counters must still be published and count it
-        with self.cv:
-            type(self).diag = {}  # the class attribute _on_diag fills, not an instance shadow
+        back = self.jump_back(60.0)
+        out = self.send(frame(back + 0.2, [box(300, 200, 60, 60, 'cup', 1)]))
+        self.assertIsNotNone(out, 'no ObjectArray after time jumped back')
+        # the counters are still published after the jump, and count it
         self.counter('tf_resets', 1, timeout=10.0)
+        after = self.fresh_diagnostics(back + 1.0)
+        self.assertGreaterEqual(after['frames_published'] - self.base['frames_published'], 2)
 
 
 if __name__ == '__main__':
-    rospy.init_node('mapping_rostest', anonymous=True)
-    rostest.rosrun('semantic_mapping', 'mapping_rostest', MappingTest)
+    rospy.init_node('test_mapping_node', anonymous=True)
+    rostest.rosrun('semantic_mapping', 'mapping_node', MappingTest)
