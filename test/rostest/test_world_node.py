@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """rostest: the world node on a real master maps streamed ObjectArrays, answers every service
 through ``rosservice call``, publishes its outputs, and a saved map reloads identically in a new
-node (over ~load_map, and at start-up from ~map_dir)."""
+node (over ~load_map, and at start-up from ~map_dir). Each test stands alone: any order."""
 
 import os
+import shutil
 import signal
 import subprocess
+import threading
 import time
 import unittest
 
@@ -49,33 +51,54 @@ def parsed(text):
 
 
 class WorldNodeTest(unittest.TestCase):
+    """Each test stands alone and runs in any order: :meth:`setUp` empties ``/world`` and maps
+    the same three frames into it again, with stamps after every earlier test's; a test that
+    needs a node in another state (``/world_reload``, a restarted node) loads its own map into
+    it. The class holds only the connections and the frames' clouds."""
+
     @classmethod
     def setUpClass(cls):
         cls.map_dir = rospy.get_param('~map_dir')
         cls.pub = rospy.Publisher('/objects', ObjectArray, queue_size=10)
-        for name in ('/world/get_all_objects', '/world/load_map', '/world_reload/load_map'):
+        for name in ('/world/get_all_objects', '/world/remove_objects', '/world/load_map',
+                     '/world_reload/load_map'):
             rospy.wait_for_service(name, timeout=60)
         deadline = time.monotonic() + 30
         while cls.pub.get_num_connections() == 0 and time.monotonic() < deadline:
             time.sleep(0.1)
         cls.get_all = rospy.ServiceProxy('/world/get_all_objects', GetAllObjects)
-        chair = box_surface([1.0, 0.0, 0.4], (0.4, 0.4, 0.8))
-        table = box_surface([3.0, 1.0, 0.4], (1.0, 0.6, 0.8), seed=1)
+        cls.remove = rospy.ServiceProxy('/world/remove_objects', RemoveObjects)
+        cls.chair = box_surface([1.0, 0.0, 0.4], (0.4, 0.4, 0.8))
+        cls.table = box_surface([3.0, 1.0, 0.4], (1.0, 0.6, 0.8), seed=1)
+
+    def setUp(self):
+        # data stamps from the wall clock: later than any earlier test's, so nothing a test
+        # sends is older than what the map has seen (clean-up compares against the latest)
+        self.t0 = time.time()
+        ids = [o.id for o in self.get_all(False, False).objects]
+        if ids:
+            self.assertEqual(sorted(self.remove(ids).removed), sorted(ids))
+        self.assertEqual(list(self.get_all(False, False).objects), [])
         # three frames: each sees part of the chair and the whole table
-        for i, stamp in enumerate((1.0, 1.5, 2.0)):
-            part = chair[chair[:, 0] < 1.05] if i % 2 == 0 else chair[chair[:, 0] > 0.95]
+        for i in range(3):
+            stamp = self.t0 + 0.5 * i
+            part = self.chair[self.chair[:, 0] < 1.05] if i % 2 == 0 \
+                else self.chair[self.chair[:, 0] > 0.95]
             msg = ObjectArray()
             msg.header = conversions.make_header(stamp, 'map')
             msg.objects = [conversions.object_to_msg(record(part, 'chair', 56, 0.8, stamp)),
-                           conversions.object_to_msg(record(table, 'dining table', 60, 0.6,
+                           conversions.object_to_msg(record(self.table, 'dining table', 60, 0.6,
                                                             stamp))]
-            cls.pub.publish(msg)
+            self.pub.publish(msg)
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline:
-                objs = cls.get_all(False, False).objects
+                objs = self.get_all(False, False).objects
                 if len(objs) == 2 and all(o.n_detections == i + 1 for o in objs):
                     break
                 time.sleep(0.05)
+            self.assertEqual([(o.label, o.n_detections) for o in objs],
+                             [('chair', i + 1), ('dining table', i + 1)],
+                             'frame %d of the set-up was not mapped' % i)
 
     def _objects(self, node='/world', clouds=True):
         return rospy.ServiceProxy(node + '/get_all_objects', GetAllObjects)(False, clouds).objects
@@ -194,14 +217,36 @@ class WorldNodeTest(unittest.TestCase):
     def test_5_remove_deletes_markers(self):
         objs = self._objects(clouds=False)
         table = [o for o in objs if o.label == 'dining table'][0]
+        # a viewer that listens all along (as RViz does): it has drawn the table ...
+        arrays = []
+        cv = threading.Condition()
+
+        def on_markers(msg):
+            with cv:
+                arrays.append(msg)
+                cv.notify_all()
+        sub = rospy.Subscriber('/world/markers', MarkerArray, on_markers)
+        self.addCleanup(sub.unregister)
+
+        def wait_for(pred, what, start=0):
+            deadline = time.monotonic() + 10
+            with cv:
+                while time.monotonic() < deadline:
+                    for k in range(start, len(arrays)):
+                        if any(pred(m) for m in arrays[k].markers):
+                            return k
+                    cv.wait(0.2)
+            self.fail('no MarkerArray %s in 10 s' % what)
+        drawn = wait_for(lambda m: m.action == Marker.ADD and m.id == table.id
+                         and m.type == Marker.LINE_LIST, 'drawing the table')
+        # ... and after the removal a later array deletes its box and its label
         _, text = rosservice('/world/remove_objects', '{ids: [%d, %d]}' % (table.id, table.id))
         self.assertEqual(parsed(text)['removed'], [table.id])
-        deadline = time.monotonic() + 10
-        deleted = False
-        while time.monotonic() < deadline and not deleted:
-            ma = rospy.wait_for_message('/world/markers', MarkerArray, timeout=10)
-            deleted = any(m.action == Marker.DELETE and m.id == table.id for m in ma.markers)
-        self.assertTrue(deleted)
+        k = wait_for(lambda m: m.action == Marker.DELETE and m.id == table.id,
+                     'deleting the table', drawn + 1)
+        self.assertEqual(sorted(m.ns for m in arrays[k].markers
+                                if m.action == Marker.DELETE and m.id == table.id),
+                         ['boxes', 'labels'])
         self.assertEqual([o.label for o in self._objects(clouds=False)], ['chair'])
 
     def _fingerprint(self):
@@ -216,9 +261,11 @@ class WorldNodeTest(unittest.TestCase):
         remove = rospy.ServiceProxy('/world/remove_objects', RemoveObjects)
         outside = os.path.join(os.path.dirname(os.path.realpath(self.map_dir)), 'outside_maps')
         os.makedirs(outside, exist_ok=True)
+        self.addCleanup(shutil.rmtree, outside, True)
         link = os.path.join(self.map_dir, 'escape')
         if not os.path.lexists(link):
             os.symlink(outside, link)
+            self.addCleanup(os.remove, link)
         for path in ('..', '../outside_maps', outside, '/tmp', 'escape', 'escape/x', 'a\0b'):
             res = save(path)
             self.assertFalse(res.success, path)
@@ -231,6 +278,7 @@ class WorldNodeTest(unittest.TestCase):
         # a place inside map_dir that cannot be written (a file where a directory must be)
         with open(os.path.join(self.map_dir, 'blocker'), 'w') as f:
             f.write('a file')
+        self.addCleanup(os.remove, os.path.join(self.map_dir, 'blocker'))
         for path in ('blocker', 'blocker/map'):
             res = save(path)
             self.assertFalse(res.success, path)
@@ -239,6 +287,7 @@ class WorldNodeTest(unittest.TestCase):
         # a corrupted map inside map_dir: refused with the reason, the map unchanged
         broken = os.path.join(self.map_dir, 'broken')
         os.makedirs(broken, exist_ok=True)
+        self.addCleanup(shutil.rmtree, broken, True)
         with open(os.path.join(broken, 'objects.json'), 'w') as f:
             f.write('{"format": "semantic_mapping/world_map", "version": 1, "objects": [')
         res = load('broken', True)
@@ -272,8 +321,9 @@ class WorldNodeTest(unittest.TestCase):
                ('map', pts[:0], 0.8)]
         for frame, p, score in bad:
             msg = ObjectArray()
-            msg.header = conversions.make_header(50.0, frame)
-            msg.objects = [conversions.object_to_msg(record(p, 'chair', 56, score, 50.0))]
+            msg.header = conversions.make_header(self.t0 + 10.0, frame)
+            msg.objects = [conversions.object_to_msg(record(p, 'chair', 56, score,
+                                                            self.t0 + 10.0))]
             msg.objects[0].header.frame_id = frame
             self.pub.publish(msg)
             time.sleep(0.3)
@@ -281,8 +331,8 @@ class WorldNodeTest(unittest.TestCase):
         self.assertEqual(self._fingerprint(), before)
         # the node is alive and still maps
         msg = ObjectArray()
-        msg.header = conversions.make_header(51.0, 'map')
-        msg.objects = [conversions.object_to_msg(record(pts, 'chair', 56, 0.8, 51.0))]
+        msg.header = conversions.make_header(self.t0 + 11.0, 'map')
+        msg.objects = [conversions.object_to_msg(record(pts, 'chair', 56, 0.8, self.t0 + 11.0))]
         self.pub.publish(msg)
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:
