@@ -152,7 +152,7 @@ class Decoded:
 
 def nms(xyxy: np.ndarray, scores: np.ndarray, iou_threshold: float,
         max_keep: Optional[int] = None) -> np.ndarray:
-    """Greedy non-maximum suppression; indices kept, highest score first.
+    """Greedy non-maximum suppression; (K,) int64 indices kept, highest score first.
 
     Args:
         xyxy: (N, 4) finite boxes; scores: (N,) finite. A box is suppressed when its IoU with a
@@ -286,6 +286,9 @@ def decode(output0: np.ndarray, output1: np.ndarray, lb: Letterbox, conf_thresho
         mask_threshold: mask probability threshold.
         min_mask_pixels: drop detections whose mask has fewer pixels (1 drops empty masks,
             as Ultralytics does).
+
+    Returns:
+        :class:`Decoded`, highest score first, in the original image's pixels.
     """
     pred = output0[0] if output0.ndim == 3 else output0
     protos = output1[0] if output1.ndim == 4 else output1

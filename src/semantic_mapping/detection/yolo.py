@@ -270,7 +270,8 @@ class YoloSegmenter:
         return preprocess(rgb, lb, self._buffer), lb
 
     def run(self, blob: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """``session.run``: the raw (output0, output1)."""
+        """``session.run`` on a (1, 3, H, W) float32 input: the raw output0
+        (1, 4 + nc + nm, N) float32 and output1 (1, nm, H/4, W/4) float32 prototypes."""
         out0, out1 = self.session.run(self.output_names, {self.input_name: blob})
         return out0, out1
 
