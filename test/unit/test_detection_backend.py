@@ -1,10 +1,9 @@
 """The backend interface (detection/base.py) and the factory (detection/backend.py): each
 backend instance owns its lists, make_backend picks by name, the old import path still works."""
 
-import os
-
 import numpy as np
 import pytest
+from conftest import require_shared
 
 from semantic_mapping.detection import backend as factory
 from semantic_mapping.detection.base import Backend
@@ -13,10 +12,6 @@ from semantic_mapping.detection.ground_truth import GroundTruthBackend
 from semantic_mapping.detection.onnx_backend import OnnxBackend
 from semantic_mapping.timing import StageStats
 from semantic_mapping.types import Instance
-
-SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED', os.path.join(
-    os.path.dirname(os.path.abspath(__file__)), '..', '..', '..', 'shared'))
-MODEL = os.path.join(SHARED, 'models', 'yolov8n-seg-coco-int8.onnx')
 
 
 class _Fixed(Backend):
@@ -63,10 +58,10 @@ def test_make_backend_picks_by_name_and_lists_the_known_ones():
         factory.make_backend(cfg)
 
 
-@pytest.mark.skipif(not os.path.exists(MODEL), reason='no shared model at %s' % MODEL)
 def test_make_backend_onnx_gives_an_onnx_backend_with_its_own_notes():
-    a = factory.make_backend(DetectionConfig(model_path=MODEL))
-    b = factory.make_backend(DetectionConfig(model_path=MODEL))
+    model = require_shared('models', 'yolov8n-seg-coco-int8.onnx')
+    a = factory.make_backend(DetectionConfig(model_path=model))
+    b = factory.make_backend(DetectionConfig(model_path=model))
     assert type(a) is OnnxBackend and not a.needs_instance_mask
     assert a.notes is not b.notes and a.frame_warnings is not b.frame_warnings
     assert len(a.names) == 80 and a.names[56] == 'chair'
