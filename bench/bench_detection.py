@@ -48,14 +48,14 @@ from semantic_mapping.detection.backend import make_backend  # noqa: E402
 from semantic_mapping.detection.config import DetectionConfig  # noqa: E402
 from semantic_mapping.detection.ground_truth import GroundTruthBackend  # noqa: E402
 from semantic_mapping.geometry import CameraIntrinsics  # noqa: E402
+from semantic_mapping.paths import shared_dir  # noqa: E402
 from semantic_mapping.ros.conversions import (camera_info_from_intrinsics, make_header,  # noqa: E402
                                               numpy_to_image)
 from semantic_mapping.ros.detection_node import FrameProcessor  # noqa: E402
 from semantic_mapping.timing import StageStats  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED',
-                        os.path.normpath(os.path.join(HERE, '..', '..', 'shared')))
+SHARED = shared_dir()
 REPEAT = int(os.environ.get('BENCH_REPEAT', '30'))
 BUDGET_S = float(os.environ.get('BENCH_BUDGET_S', '30'))  # per model; at least 10 iterations
 MODEL_DIR = os.path.join(OUT_DIR, 'models')

@@ -41,11 +41,12 @@ sys.path.insert(0, ROOT)
 from bench.common import record, write_results  # noqa: E402
 from semantic_mapping.geometry import CameraIntrinsics  # noqa: E402
 from semantic_mapping.mapping import MappingConfig  # noqa: E402
+from semantic_mapping.paths import shared_dir  # noqa: E402
 from semantic_mapping.ros.conversions import frame_to_msg, matrix_to_transform  # noqa: E402
 from semantic_mapping.ros.mapping_node import MappingProcessor  # noqa: E402
 from semantic_mapping.types import DetectionFrame, Instance  # noqa: E402
 
-SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED', os.path.join(ROOT, '..', 'shared'))
+SHARED = shared_dir()
 INTR = CameraIntrinsics(fx=585.0, fy=585.0, cx=320.0, cy=240.0, width=640, height=480)
 CAMERA = 'camera_color_optical_frame'
 STAMP = 1000.0

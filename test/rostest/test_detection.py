@@ -28,15 +28,10 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from semantic_mapping.geometry import CameraIntrinsics
 from semantic_mapping.msg import DetectionArray
+from semantic_mapping.paths import shared_dir
 from semantic_mapping.ros.conversions import camera_info_from_intrinsics, numpy_to_image
 
 FRAME_ID = 'camera_color_optical_frame'
-
-
-def shared_dir():
-    here = os.path.dirname(os.path.realpath(__file__))  # through the workspace's symlink
-    return os.environ.get('SEMANTIC_MAPPING_SHARED',
-                          os.path.normpath(os.path.join(here, '..', '..', '..', 'shared')))
 
 
 class ClipPublisher:

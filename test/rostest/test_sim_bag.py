@@ -18,10 +18,11 @@ import tf2_ros
 from sensor_msgs.msg import CameraInfo, Image
 
 from semantic_mapping.geometry import quaternion_to_rotation
+from semantic_mapping.paths import shared_dir
 from semantic_mapping.ros.conversions import image_to_numpy, stamp_to_sec, transform_to_matrix
 
 PKG = rospkg.RosPack().get_path('semantic_mapping')
-SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED', os.path.join(PKG, '..', 'shared'))
+SHARED = shared_dir()
 TOPICS = {
     '/camera/color/image_raw': (Image, 'rgb8'),
     '/camera/color/camera_info': (CameraInfo, None),

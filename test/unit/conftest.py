@@ -5,21 +5,17 @@ import os
 
 import pytest
 
+from semantic_mapping.paths import shared_path
+
 # Open3D's multi-threaded outlier removal does not give the same cloud twice; the nodes (launch
 # files) and tools run it with one OpenMP thread, and so do the tests (set before Open3D loads).
 os.environ.setdefault('OMP_NUM_THREADS', '1')
 
 
-def shared_dir() -> str:
-    """The shared test data directory (../shared beside the repo, or $SEMANTIC_MAPPING_SHARED)."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    default = os.path.normpath(os.path.join(here, '..', '..', '..', 'shared'))
-    return os.environ.get('SEMANTIC_MAPPING_SHARED', default)
-
-
 def require_shared(*parts: str) -> str:
-    """Path of a shared file; skipped when absent, except under CI (CI=true) where it fails."""
-    path = os.path.join(shared_dir(), *parts)
+    """Path of a shared file (:func:`semantic_mapping.paths.shared_path`); skipped when absent,
+    except under CI (CI=true) where it fails."""
+    path = shared_path(*parts)
     if not os.path.exists(path):
         if os.environ.get('CI', '').lower() == 'true':
             pytest.fail('shared test data missing: %s (set SEMANTIC_MAPPING_SHARED)' % path)

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import os
 import sys
 import time
 from typing import Deque, Dict, List, Optional, Sequence, TextIO, Tuple
@@ -39,6 +38,7 @@ import tf2_ros
 from sensor_msgs.msg import CameraInfo, Image
 from tf2_msgs.msg import TFMessage
 
+from semantic_mapping import paths
 from semantic_mapping.detection.backend import Backend, make_backend
 from semantic_mapping.detection.config import DetectionConfig
 from semantic_mapping.mapping import MappingConfig
@@ -133,12 +133,9 @@ class StampPairer:
 
 
 def default_model_path() -> str:
-    """The shared model: ``$SEMANTIC_MAPPING_SHARED/models/...``, else ``../shared`` beside the
-    repository (as ``launch/detection.launch``)."""
-    here = os.path.dirname(os.path.realpath(__file__))
-    shared = os.environ.get('SEMANTIC_MAPPING_SHARED',
-                            os.path.normpath(os.path.join(here, '..', '..', '..', '..', 'shared')))
-    return os.path.join(shared, 'models', 'yolov8n-seg-coco-int8.onnx')
+    """The shared model (:data:`semantic_mapping.paths.DEFAULT_MODEL` under
+    :func:`semantic_mapping.paths.shared_dir`, as ``launch/detection.launch``)."""
+    return paths.shared_path(*paths.DEFAULT_MODEL)
 
 
 def add_tf(buffer: tf2_ros.Buffer, raw: tuple, static: bool) -> int:
