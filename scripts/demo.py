@@ -200,7 +200,8 @@ def run_live(bag: str, launch_args: List[str], rate: float, map_dir: str, timeou
 # ------------------------------------------------------------------------------- results
 
 def evaluate(map_dir: str, gt_dir: str, report_dir: str) -> dict:
-    from semantic_mapping.eval.evaluate import EvalConfig, evaluate_files, format_table, write_report
+    from semantic_mapping.eval.evaluate import EvalConfig, evaluate_files
+    from semantic_mapping.eval.report import format_table, write_report
     res = evaluate_files(map_dir, os.path.join(gt_dir, 'labels.json'),
                          os.path.join(gt_dir, 'scene.ply'), EvalConfig())
     print(format_table(res))

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from semantic_mapping.eval.evaluate import (EvalConfig, GroundTruth, Prediction, evaluate,
-                                            evaluate_files, extract_ground_truth, format_table)
+                                            evaluate_files, extract_ground_truth)
 from semantic_mapping.eval.labelcloud import LabelBox, points_in_box, write_labels
+from semantic_mapping.eval.report import format_table
 from semantic_mapping.types import OrientedBox
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -187,3 +188,28 @@ def test_hull_of_a_rotated_box_footprint():
     x, y = h[:, 0], h[:, 1]
     assert 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) == pytest.approx(2.0)
     assert hull_2d(np.zeros((3, 2))).shape == (1, 2)
+
+
+def test_topdown_basis_is_orthonormal_and_normal_to_up():
+    from semantic_mapping.eval.plots import topdown_basis
+    assert np.array_equal(topdown_basis(), [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    for up in ((0.0, -2.0, 0.0), (1.0, 0.0, 0.0), (0.3, -0.9, 0.2)):
+        b = topdown_basis(up)
+        assert b.shape == (3, 2)
+        assert np.allclose(b.T @ b, np.eye(2))
+        assert np.allclose(np.asarray(up) @ b, 0.0)
+        # right-handed: picture x, picture y and up
+        assert np.linalg.det(np.column_stack([b, np.asarray(up) / np.linalg.norm(up)])) \
+            == pytest.approx(1.0)
+
+
+def test_map_topdown_of_a_saved_map_along_any_up(tmp_path):
+    from semantic_mapping.eval.plots import plot_map_topdown
+    from semantic_mapping.world.persistence import load_map
+    write_scene(tmp_path)
+    objs = load_map(str(tmp_path / 'map'))
+    for name, up in (('z.png', None), ('y.png', (0.0, -1.0, 0.0))):
+        path = plot_map_topdown(objs, str(tmp_path / 'pics' / name), 'map', up=up)
+        with open(path, 'rb') as f:
+            assert f.read(8) == b'\x89PNG\r\n\x1a\n'
+        assert os.path.getsize(path) > 5000

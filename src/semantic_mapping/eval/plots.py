@@ -1,26 +1,30 @@
-"""PNG plots of an evaluation (matplotlib's object API with the Agg canvas; no pyplot, no display).
+"""PNG plots of an evaluation, and the top-down picture of any map (matplotlib's object API with
+the Agg canvas; no pyplot, no display).
 
 - ``map_vs_tau.png``: mAP and mLP against the Dice threshold (thesis Figure 7.1).
 - ``prf_vs_tau.png``: macro precision, recall and F1 against the threshold (Figure 7.2).
 - ``ap_per_class.png``: AP of each class at the focus threshold.
-- ``topdown.png``: the reference cloud from above with the map's object clouds, the annotated
-  boxes (black; dotted grey: skipped, no reference points) and the map's boxes (green: true
-  positive at the focus threshold, red: not).
+- ``topdown.png`` (:func:`plot_topdown`): the reference cloud from above with the map's object
+  clouds, the annotated boxes (black; dotted grey: skipped, no reference points) and the map's
+  boxes (green: true positive at the focus threshold, red: not).
+- :func:`plot_map_topdown`: a saved map without ground truth (e.g. real data), each object's
+  cloud and box outline in its class's colour, seen along any "up" direction.
+
+Every top-down picture projects world points, metres, onto the plane normal to "up" with
+:func:`topdown_basis`.
 """
 
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from semantic_mapping.eval.evaluate import EvalResult
 from semantic_mapping.eval.labelcloud import LabelBox
-
-if TYPE_CHECKING:
-    from semantic_mapping.eval.evaluate import EvalResult
 
 #: Most reference points drawn in the top-down picture (an even subsample beyond that).
 MAX_REFERENCE_POINTS = 200000
@@ -62,9 +66,29 @@ def hull_2d(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def _footprint(box: object, label: str = '') -> np.ndarray:
+def topdown_basis(up: Optional[Sequence[float]] = None) -> np.ndarray:
+    """The picture's axes for a view looking down along ``-up``.
+
+    Args:
+        up: (3,) the world's vertical (need not be unit length); None = world +z.
+
+    Returns:
+        (3, 2) float64 with orthonormal columns (picture x, picture y), both normal to ``up``:
+        ``points @ basis`` gives the picture coordinates, metres. For +z: world x and y.
+    """
+    e3 = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=np.float64).reshape(3)
+    e3 = e3 / np.linalg.norm(e3)
+    a = np.array([1.0, 0.0, 0.0]) if abs(e3[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = a - float(a @ e3) * e3
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(e3, e1)], axis=1)
+
+
+def _footprint(box: object, label: str, basis: np.ndarray) -> np.ndarray:
+    """Closed outline ((K+1, 2) float64, picture metres) of a box seen along ``basis``'s
+    normal: the 2-D hull of its projected corners. ``box``: a LabelBox or an OrientedBox."""
     b = box if isinstance(box, LabelBox) else LabelBox.from_oriented_box(label, box)  # type: ignore[arg-type]
-    h = hull_2d(b.vertices()[:, :2])
+    h = hull_2d(b.vertices() @ basis)
     return np.vstack([h, h[:1]]) if h.shape[0] else h
 
 
@@ -92,17 +116,21 @@ def _plot_vs_tau(res: EvalResult, series, ylabel: str, title: str, path: str) ->
 
 
 def plot_map_vs_tau(res: EvalResult, path: str) -> str:
+    """mAP and mLP against the Dice threshold (thesis Figure 7.1); returns ``path``."""
     return _plot_vs_tau(res, [('mAP', 'o-', 'mAP'), ('mLP', 's--', 'mLP')], 'score',
                         'mAP vs Dice threshold', path)
 
 
 def plot_prf_vs_tau(res: EvalResult, path: str) -> str:
+    """Macro precision, recall and F1 against the Dice threshold (Figure 7.2); returns
+    ``path``."""
     return _plot_vs_tau(res, [('precision', 'o-', 'precision'), ('recall', 's-', 'recall'),
                               ('f1', '^-', 'F1')], 'macro average',
                         'Precision, recall, F1 vs Dice threshold', path)
 
 
 def plot_ap_per_class(res: EvalResult, path: str) -> str:
+    """AP of each class at the focus threshold, bars labelled TP/GT; returns ``path``."""
     tau = res.config.focus_tau
     focus = res.at(tau)
     classes = list(res.classes)
@@ -124,39 +152,48 @@ def plot_ap_per_class(res: EvalResult, path: str) -> str:
     return _save(fig, path)
 
 
+def _scatter(ax, points: np.ndarray, basis: np.ndarray, **style: Any) -> None:
+    """Points ((N, 3) float, metres) projected with ``basis`` ((3, 2)), as small dots."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3) @ basis
+    if p.shape[0]:
+        ax.scatter(p[:, 0], p[:, 1], linewidths=0, rasterized=True, **style)
+
+
+def _outline(ax, box: object, label: str, basis: np.ndarray, fmt: str, **style: Any) -> bool:
+    """A box's projected outline; False (nothing drawn) for a degenerate one."""
+    fp = _footprint(box, label, basis)
+    if fp.shape[0]:
+        ax.plot(fp[:, 0], fp[:, 1], fmt, **style)
+    return bool(fp.shape[0])
+
+
 def plot_topdown(res: EvalResult, reference: np.ndarray, path: str) -> str:
+    """The evaluation's top-down picture (world +z up; see the module docstring): reference
+    cloud ((N, 3) float, metres; subsampled to :data:`MAX_REFERENCE_POINTS`), the map's
+    clouds, the annotated and the map's boxes. Returns ``path``."""
     tau = res.config.focus_tau
     focus = res.at(tau)
     preds = res.predictions
     colors = _class_colors(res.classes)
+    basis = topdown_basis()
     fig = _figure(8.0, 8.0)
     ax = fig.add_subplot(1, 1, 1)
     ref = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
     if ref.shape[0] > MAX_REFERENCE_POINTS:
         ref = ref[::int(np.ceil(ref.shape[0] / MAX_REFERENCE_POINTS))]
-    if ref.shape[0]:
-        ax.scatter(ref[:, 0], ref[:, 1], s=0.2, c='0.75', linewidths=0, rasterized=True)
+    _scatter(ax, ref, basis, s=0.2, c='0.75')
     for p in preds:
-        if p.points.shape[0]:
-            ax.scatter(p.points[:, 0], p.points[:, 1], s=2.0, color=colors.get(p.label, 'k'),
-                       linewidths=0, rasterized=True)
+        _scatter(ax, p.points, basis, s=2.0, color=colors.get(p.label, 'k'))
     for g in res.ground_truth:
-        fp = _footprint(g.box)
-        if fp.shape[0]:
-            ax.plot(fp[:, 0], fp[:, 1], '-', color='k', lw=1.0)
-            ax.text(g.box.centroid[0], g.box.centroid[1], g.label, fontsize=6, ha='center',
-                    va='center', color='k')
+        if _outline(ax, g.box, g.label, basis, '-', color='k', lw=1.0):
+            c = np.asarray(g.box.centroid, dtype=np.float64) @ basis
+            ax.text(c[0], c[1], g.label, fontsize=6, ha='center', va='center', color='k')
     for g in res.skipped_gt:
-        fp = _footprint(g.box)
-        if fp.shape[0]:
-            ax.plot(fp[:, 0], fp[:, 1], ':', color='0.5', lw=1.0)
+        _outline(ax, g.box, g.label, basis, ':', color='0.5', lw=1.0)
     for j, p in enumerate(preds):
-        if p.box is None:
-            continue
-        fp = _footprint(p.box, p.label)
-        if fp.shape[0]:
-            ax.plot(fp[:, 0], fp[:, 1], '--', lw=1.0,
-                    color='tab:green' if focus.pred_is_tp[j] else 'tab:red')
+        if p.box is not None:
+            _outline(ax, p.box, p.label, basis, '--', lw=1.0,
+                     color='tab:green' if focus.pred_is_tp[j] else 'tab:red')
     handles = [ax.plot([], [], 'o', color=colors[c], ms=4)[0] for c in colors]
     handles += [ax.plot([], [], '-', color='k')[0], ax.plot([], [], ':', color='0.5')[0],
                 ax.plot([], [], '--', color='tab:green')[0],
@@ -168,6 +205,44 @@ def plot_topdown(res: EvalResult, reference: np.ndarray, path: str) -> str:
     ax.set_xlabel('x (m)')
     ax.set_ylabel('y (m)')
     ax.set_title('Map over the reference cloud (top-down), tau = %.1f' % tau)
+    return _save(fig, path)
+
+
+def plot_map_topdown(objects: Sequence[Any], path: str, title: str,
+                     up: Optional[Sequence[float]] = None) -> str:
+    """Top-down picture of a map without ground truth: each object's points and the outline of
+    its box in its class's colour, labelled ``label #id``; legend by class.
+
+    Args:
+        objects: map objects with ``id``, ``label``, ``points`` ((N, 3) float, metres),
+            ``centroid`` ((3,) metres) and ``box`` (OrientedBox, or None), e.g. what
+            :func:`semantic_mapping.world.load_map` returns.
+        path: the PNG to write (its directory is created).
+        title: the picture's title.
+        up: (3,) the world's vertical, e.g. the camera's mean "up" for a recording whose world
+            frame is not z-up (7-Scenes, TUM); None = world +z.
+
+    Returns:
+        ``path``.
+    """
+    basis = topdown_basis(up)
+    colors = _class_colors(sorted({str(o.label) for o in objects}))
+    fig = _figure(8.0, 8.0)
+    ax = fig.add_subplot(1, 1, 1)
+    for o in objects:
+        col = colors[str(o.label)]
+        _scatter(ax, o.points, basis, s=1.5, color=col)
+        if getattr(o, 'box', None) is not None:
+            _outline(ax, o.box, str(o.label), basis, '-', color=col, lw=0.8)
+        c = np.asarray(o.centroid, dtype=np.float64) @ basis
+        ax.text(c[0], c[1], '%s #%d' % (o.label, o.id), fontsize=6, ha='center', color='k')
+    handles = [ax.plot([], [], 'o', color=colors[c], ms=4)[0] for c in colors]
+    ax.legend(handles, list(colors), fontsize=7, loc='upper left', bbox_to_anchor=(1.01, 1.0))
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('m')
+    ax.set_ylabel('m')
+    ax.set_title(title)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     return _save(fig, path)
 
 
