@@ -18,11 +18,11 @@ import threading
 import time
 
 here = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(here))
+sys.path[:0] = [os.path.dirname(here), os.path.join(os.path.dirname(here), 'test')]
 
 from bench import report  # noqa: E402
 from bench.common import OUT_DIR  # noqa: E402
-from semantic_mapping.ros.session import end_process_group  # noqa: E402
+from support.session import end_process_group  # noqa: E402
 
 #: seconds each script may run (the whole suite stays under 15 minutes on the dev machine)
 LIMITS = {'bench_e2e': 420.0}

@@ -34,14 +34,15 @@ from typing import Any, Dict, List, Optional, Sequence
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')   # as the nodes and tools run Open3D
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+sys.path[:0] = [ROOT, os.path.join(ROOT, 'test')]      # bench, and the tests' support package
 
 import numpy as np  # noqa: E402
 
 from bench.common import OUT_DIR, record, write_results  # noqa: E402
+from semantic_mapping.paths import shared_path  # noqa: E402
+from support import bags  # noqa: E402
 
 CACHE = os.path.join(OUT_DIR, 'cache')
-SHARED = os.environ.get('SEMANTIC_MAPPING_SHARED', os.path.join(os.path.dirname(ROOT), 'shared'))
 LAB_SECONDS = 10.0
 #: ground-truth instances with fewer visible pixels are left out: ~3 objects per frame in the lab
 MIN_PIXELS_3 = 7000
@@ -54,37 +55,22 @@ def log(msg: str) -> None:
     print('[bench_e2e %s] %s' % (time.strftime('%H:%M:%S'), msg), flush=True)
 
 
-def tool(name: str, args: List[str], timeout: float) -> None:
-    cmd = [sys.executable, os.path.join(ROOT, 'tools', name)] + args
-    p = subprocess.run(cmd, timeout=timeout, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    if p.returncode != 0:
-        raise RuntimeError('%s exited with %d:\n%s' % (' '.join(cmd), p.returncode,
-                                                       p.stdout.decode(errors='replace')[-2000:]))
-
-
 def lab_bag() -> str:
-    """The lab recording (make_sim_bag reuses an identical one)."""
-    bag = os.path.join(CACHE, 'lab_%gs_%gHz.bag' % (LAB_SECONDS, BAG_HZ))
+    """The lab recording (made once into bench/out/cache/; the default noise)."""
     t0 = time.monotonic()
-    tool('make_sim_bag', ['--config', os.path.join(ROOT, 'config', 'sim.yaml'), '--scene', 'lab',
-                          '--seconds', str(LAB_SECONDS), '--rate', str(BAG_HZ), '--out', bag],
-         timeout=900)
+    bag = bags.sim_bag(CACHE, 'lab', LAB_SECONDS, BAG_HZ)
     log('lab bag %s (%.0f s)' % (os.path.relpath(bag, ROOT), time.monotonic() - t0))
     return bag
 
 
 def kitchen_bag() -> Optional[str]:
-    folder = os.path.join(SHARED, 'data', 'redkitchen')
+    """The first KITCHEN_FRAMES frames of the shared redkitchen clip as a bag (None without the
+    shared data)."""
+    folder = shared_path('data', 'redkitchen')
     if not os.path.isdir(folder):
         log('no %s: the ONNX run is skipped' % folder)
         return None
-    bag = os.path.join(CACHE, 'redkitchen_%d.bag' % KITCHEN_FRAMES)
-    if not os.path.exists(bag):
-        os.makedirs(CACHE, exist_ok=True)
-        tool('frames_to_bag', ['--in', folder, '--out', bag + '.part', '--max-frames',
-                               str(KITCHEN_FRAMES)], timeout=600)
-        os.replace(bag + '.part', bag)
-    return bag
+    return bags.frames_bag(folder, CACHE, KITCHEN_FRAMES, timeout=600)
 
 
 def configs(**det: Any):
@@ -298,14 +284,12 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
     session for all: rospy cannot start twice in a process): None = every ground-truth
     instance (records ``live ...``), a number = instances with fewer visible pixels left out
     (``live ~3 objects per frame: ...``)."""
-    from semantic_mapping.ros.session import RosSession, wait_until_settled
+    from support.session import RosSession, wait_until_settled
 
     n_color, end_time, topics = bag_frames(bag)
     with RosSession() as ros:
-        os.environ['ROS_MASTER_URI'] = ros.uri
-        os.environ['ROS_IP'] = '127.0.0.1'
+        ros.init_node('bench_e2e')
         import rospy
-        rospy.init_node('bench_e2e', anonymous=True, disable_signals=True)
         lis = Listener()
         try:
             for min_pixels in variants:

@@ -29,11 +29,12 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path[:0] = [ROOT, os.path.join(ROOT, 'test')]      # bench, and the tests' support package
 from bench.common import measure, record, write_results  # noqa: E402
-from semantic_mapping import testing  # noqa: E402
 from semantic_mapping.types import ObjectRecord, OrientedBox  # noqa: E402
 from semantic_mapping.world import WorldConfig, WorldModel  # noqa: E402
+from support import testing  # noqa: E402
 
 SIZES = {'chair': (0.5, 0.5, 0.9), 'dining table': (1.2, 0.8, 0.75), 'tv': (1.0, 0.1, 0.6),
          'potted plant': (0.4, 0.4, 0.6), 'couch': (1.8, 0.9, 0.8)}

@@ -29,11 +29,16 @@ import sys
 import time
 from typing import List, Optional, Sequence
 
-from semantic_mapping.ros.session import RosSession, wait_until_settled
-
 ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, 'test'))      # the development tooling, test/support
+
+from support import bags  # noqa: E402
+from support.readme import update_section  # noqa: E402
+from support.session import RosSession  # noqa: E402
+from support.world_client import WorldClient  # noqa: E402
 
 OUT = os.path.join(ROOT, 'demo_output')
+CACHE = os.path.join(OUT, 'cache')
 README_BEGIN = '<!-- demo results: begin (written by scripts/demo.py --update-readme) -->'
 README_END = '<!-- demo results: end -->'
 
@@ -46,88 +51,30 @@ def log(msg: str) -> None:
     print('[demo %s] %s' % (time.strftime('%H:%M:%S'), msg), flush=True)
 
 
-def tool(name: str, args: Sequence[str], timeout: float) -> None:
-    """Run ``tools/<name>`` with this interpreter; raise with its output when it fails."""
-    cmd = [sys.executable, os.path.join(ROOT, 'tools', name)] + list(args)
-    p = subprocess.run(cmd, timeout=timeout)
-    if p.returncode != 0:
-        raise RuntimeError('%s exited with %d' % (' '.join(cmd), p.returncode))
-
-
 # ---------------------------------------------------------------------------------- inputs
 
 def sim_bag(seconds: float, rate: float) -> tuple:
     """The cached lab bag and its ground-truth folder (recorded when missing or stale)."""
-    cache = os.path.join(OUT, 'cache')
-    bag = os.path.join(cache, 'lab_%gs_%gHz.bag' % (seconds, rate))
-    log('simulator bag %s (recorded once, then reused)' % os.path.relpath(bag, ROOT))
-    tool('make_sim_bag', ['--config', os.path.join(ROOT, 'config', 'sim.yaml'), '--scene', 'lab',
-                          '--seconds', str(seconds), '--rate', str(rate), '--out', bag],
-         timeout=1800)
-    return bag, os.path.splitext(bag)[0] + '_gt'
+    log('simulator bag of the lab scene, %g s at %g Hz (recorded once into %s, then reused)'
+        % (seconds, rate, os.path.relpath(CACHE, ROOT)))
+    bag = bags.sim_bag(CACHE, 'lab', seconds, rate, quiet=False, timeout=1800)
+    log('simulator bag %s' % os.path.relpath(bag, ROOT))
+    return bag, bags.ground_truth_dir(bag)
 
 
 def frames_bag(folder: str, max_frames: int) -> str:
     """The frame folder as a bag (cached by folder name and frame count)."""
-    cache = os.path.join(OUT, 'cache')
-    name = re.sub(r'[^A-Za-z0-9_.-]', '_', os.path.basename(os.path.normpath(folder)))
-    bag = os.path.join(cache, '%s_%d.bag' % (name, max_frames))
-    if os.path.exists(bag):
-        log('frames bag %s (cached)' % os.path.relpath(bag, ROOT))
-        return bag
-    os.makedirs(cache, exist_ok=True)
-    log('converting %s into %s' % (folder, os.path.relpath(bag, ROOT)))
-    tool('frames_to_bag', ['--in', folder, '--out', bag + '.part', '--max-frames', str(max_frames)],
-         timeout=1800)
-    os.replace(bag + '.part', bag)
+    log('frames bag of %s (converted once into %s, then reused)'
+        % (folder, os.path.relpath(CACHE, ROOT)))
+    bag = bags.frames_bag(folder, CACHE, max_frames, quiet=False)
+    log('frames bag %s' % os.path.relpath(bag, ROOT))
     return bag
 
 
 # ------------------------------------------------------------------------------- the run
 
-class Navigator:
-    """What navigation code does: a rospy node with service proxies to the world node."""
-
-    def __init__(self, uri: str):
-        os.environ['ROS_MASTER_URI'] = uri
-        os.environ['ROS_IP'] = '127.0.0.1'
-        import rospy
-        from semantic_mapping import srv
-        self.rospy, self.srv = rospy, srv
-        rospy.init_node('demo_navigator', anonymous=True, disable_signals=True)
-
-    def proxy(self, name: str, cls, timeout: float = 30.0):
-        self.rospy.wait_for_service(name, timeout)
-        return self.rospy.ServiceProxy(name, cls)
-
-    def get_all(self, confirmed_only: bool = False):
-        return self.proxy('/world/get_all_objects', self.srv.GetAllObjects)(
-            confirmed_only=confirmed_only, include_clouds=False).objects
-
-    def save(self, path: str = ''):
-        return self.proxy('/world/save_map', self.srv.SaveMap)(path=path)
-
-    def query(self, center, radius: float, label: str = '', confirmed_only: bool = True):
-        from geometry_msgs.msg import Point
-        return self.proxy('/world/query_objects', self.srv.QueryObjects)(
-            center=Point(*center), radius=radius, label=label, confirmed_only=confirmed_only,
-            include_clouds=False).objects
-
-    def shutdown(self) -> None:
-        self.rospy.signal_shutdown('demo finished')
-
-
-def wait_settled(nav: Navigator, timeout: float, quiet: float = 4.0) -> int:
-    """Wait until the map's objects and detection counts stop changing for ``quiet`` seconds;
-    returns the number of objects."""
-    def state():
-        objs = nav.get_all()
-        return len(objs), sum(o.n_detections for o in objs)
-    last = wait_until_settled(state, timeout, quiet)
-    return last[0] if last else 0
-
-
 def describe(o) -> str:
+    """One line about an ``Object`` message: ID, label, score, centroid and box (m), count."""
     c, s = o.centroid, o.box_size
     return ('#%-3d %-14s score %.2f  centroid (%6.2f, %6.2f, %5.2f) m  box %.2f x %.2f x %.2f m  '
             'seen %3d x%s' % (o.id, o.label, o.score, c.x, c.y, c.z, s.x, s.y, s.z,
@@ -151,7 +98,9 @@ def run_live(bag: str, launch_args: List[str], rate: float, map_dir: str, timeou
         except TimeoutError as exc:
             print(open(ros.log_path('roslaunch'), errors='replace').read()[-4000:])
             raise RuntimeError('the pipeline did not come up: %s' % exc)
-        nav = Navigator(ros.uri)
+        ros.init_node('demo_navigator')       # what navigation code does: service proxies
+        import rospy
+        nav = WorldClient(timeout=30.0)
         try:
             time.sleep(2.0)  # subscriptions connect
             log('rosbag play --clock -r %g %s' % (rate, os.path.relpath(bag, ROOT)))
@@ -166,7 +115,7 @@ def run_live(bag: str, launch_args: List[str], rate: float, map_dir: str, timeou
                 raise RuntimeError('rosbag play exited with %d; see %s'
                                    % (play.returncode, ros.log_path('rosbag_play')))
             log('bag played in %.1f s; waiting for the pipeline to finish' % (time.monotonic() - t0))
-            n = wait_settled(nav, timeout=60.0)
+            n = nav.wait_settled(timeout=60.0, quiet=4.0)
             log('%d objects in the map' % n)
             ans = nav.save('')
             log('/world/save_map -> success=%s: %s' % (ans.success, ans.message))
@@ -179,7 +128,7 @@ def run_live(bag: str, launch_args: List[str], rate: float, map_dir: str, timeou
             print('\n$ rosservice call /world/query_objects "{center: {x: %.1f, y: %.1f, z: %.1f}, '
                   'radius: 2.0, label: \'%s\', confirmed_only: true, include_clouds: false}"'
                   % (tuple(query_center) + (query_label,)))
-            found = nav.query(query_center, 2.0, query_label)
+            found = nav.query(query_center, 2.0, query_label, confirmed_only=True).objects
             print('%d %s within 2 m of (%.1f, %.1f, %.1f), nearest first:'
                   % (len(found), query_label or 'objects', *query_center))
             for o in found:
@@ -190,7 +139,7 @@ def run_live(bag: str, launch_args: List[str], rate: float, map_dir: str, timeou
                 print('  ' + describe(o))
             print()
         finally:
-            nav.shutdown()
+            rospy.signal_shutdown('demo finished')
         if launch.poll() is not None:
             raise RuntimeError('roslaunch exited early with %s' % launch.returncode)
     log('every process of the session has ended')
@@ -229,51 +178,6 @@ def camera_up(bag: str) -> "np.ndarray":
                 ups.append(-transform_to_matrix(t.transform)[:3, 1])
     up = np.mean(ups, axis=0) if ups else np.array([0.0, 0.0, 1.0])
     return up / np.linalg.norm(up)
-
-
-def topdown(map_dir: str, path: str, title: str, up=None) -> str:
-    """Top-down picture of a saved map (looking along ``-up``, default world z): each object's
-    points and the outline of its oriented box, labelled."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from scipy.spatial import ConvexHull
-    from semantic_mapping.world import load_map
-    e3 = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float) / np.linalg.norm(up)
-    e1 = np.cross(e3, [0.0, 1.0, 0.0] if abs(e3[1]) < 0.9 else [1.0, 0.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    basis = np.stack([e1, np.cross(e3, e1)], axis=1)          # (3, 2)
-    objs = load_map(map_dir)
-    fig, ax = plt.subplots(figsize=(8, 8))
-    cmap = plt.get_cmap('tab10')
-    labels = sorted({o.label for o in objs})
-    cube = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-    for o in objs:
-        col = cmap(labels.index(o.label) % 10)
-        p = np.asarray(o.points, float) @ basis
-        ax.scatter(p[:, 0], p[:, 1], s=1.5, color=col, linewidths=0, rasterized=True)
-        corners = (np.asarray(o.box.center) + (cube * np.asarray(o.box.extent) / 2.0)
-                   @ np.asarray(o.box.R).T) @ basis
-        try:
-            ring = corners[ConvexHull(corners).vertices]
-            ring = np.vstack([ring, ring[:1]])
-            ax.plot(ring[:, 0], ring[:, 1], '-', color=col, lw=0.8)
-        except Exception:  # noqa: BLE001 - a degenerate box: no outline
-            pass
-        c = np.asarray(o.centroid) @ basis
-        ax.text(c[0], c[1], '%s #%d' % (o.label, o.id), fontsize=6, ha='center', color='k')
-    for i, lab in enumerate(labels):
-        ax.plot([], [], 'o', color=cmap(i % 10), label=lab)
-    ax.legend(fontsize=7, loc='upper left', bbox_to_anchor=(1.01, 1.0))
-    ax.set_aspect('equal', adjustable='datalim')
-    ax.set_xlabel('m')
-    ax.set_ylabel('m')
-    ax.set_title(title)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches='tight')
-    plt.close(fig)
-    return path
 
 
 def compare_maps(live_dir: str, offline_dir: str, tolerance: float = 0.3) -> str:
@@ -318,31 +222,24 @@ def compare_maps(live_dir: str, offline_dir: str, tolerance: float = 0.3) -> str
 def run_offline(bag: str, out_dir: str) -> None:
     """tools/offline_mapper on the same bag with the ground-truth detector."""
     log('offline_mapper on the same bag (every frame, no master)')
-    tool('offline_mapper', ['--bag', bag, '--out', out_dir, '--detector', 'ground_truth'],
-         timeout=1800)
+    bags.run_tool('offline_mapper', ['--bag', bag, '--out', out_dir, '--detector', 'ground_truth'],
+                  timeout=1800, quiet=False)
 
 
 def update_readme(report_md: str, intro: str, appendix: str) -> None:
     """Replace the README's generated results section (between the markers) with ``intro``,
     the evaluation report without its plots, and ``appendix``."""
-    readme = os.path.join(ROOT, 'README.md')
-    text = open(readme, encoding='utf-8').read()
-    if README_BEGIN not in text or README_END not in text:
-        log('README.md has no demo results markers; not updated')
-        return
     body = open(report_md, encoding='utf-8').read()
     body = re.sub(r'^# .*\n', '', body, count=1)
     body = body.split('\n## Plots', 1)[0].replace('\n## ', '\n#### ')
     body = body.replace(ROOT + os.sep, '')
-    head, rest = text.split(README_BEGIN, 1)
-    _, tail = rest.split(README_END, 1)
     parts = [intro.strip(), body.strip(), appendix.strip(),
              'Plots: `demo_output/report/*.png` after `make demo`.']
-    new = '%s%s\n%s\n%s%s' % (head, README_BEGIN, '\n\n'.join(p for p in parts if p),
-                              README_END, tail)
-    with open(readme, 'w', encoding='utf-8') as f:
-        f.write(new)
-    log('README.md results section updated')
+    block = '%s\n%s\n%s' % (README_BEGIN, '\n\n'.join(p for p in parts if p), README_END)
+    if update_section(os.path.join(ROOT, 'README.md'), README_BEGIN, README_END, block):
+        log('README.md results section updated')
+    else:
+        log('README.md has no demo results markers (or they hold this already); not updated')
 
 
 # ---------------------------------------------------------------------------------- main
@@ -380,9 +277,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             launch = ['backend:=onnx', 'model_path:=%s' % model]
             n = run_live(bag, launch, rate, map_dir, timeout=540, keep_logs=args.keep_logs,
                          query_center=None, query_label='chair')
-            path = topdown(map_dir, os.path.join(report_dir, 'topdown.png'),
-                           'Map of %s (YOLOv8-seg), seen from above' % os.path.basename(
-                               os.path.normpath(args.frames)), up=camera_up(bag))
+            from semantic_mapping.eval.plots import plot_map_topdown
+            from semantic_mapping.world import load_map
+            path = plot_map_topdown(load_map(map_dir), os.path.join(report_dir, 'topdown.png'),
+                                    'Map of %s (YOLOv8-seg), seen from above' % os.path.basename(
+                                        os.path.normpath(args.frames)), up=camera_up(bag))
             log('%d confirmed objects; top-down picture: %s' % (n, os.path.relpath(path, ROOT)))
         else:
             bag, gt_dir = sim_bag(args.seconds, args.sim_rate)

@@ -38,11 +38,14 @@ import traceback
 import xmlrpc.client
 from typing import Dict, List, Optional, Sequence
 
-from semantic_mapping.ros import reliability
-from semantic_mapping.ros.reliability import Pipeline, RssSampler, WorldClient, fused_into
-from semantic_mapping.ros.session import RosSession
-
 ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, 'test'))      # the development tooling, test/support
+
+from support import reliability  # noqa: E402
+from support.reliability import Pipeline, RssSampler, fused_into, lost_objects  # noqa: E402
+from support.session import RosSession  # noqa: E402
+from support.world_client import WorldClient  # noqa: E402
+
 OUT = os.path.join(ROOT, 'stress', 'out')
 
 
@@ -108,7 +111,7 @@ class Stress:
     def load(self) -> None:
         a = self.args
         res = self.results['load'] = {'clients': a.clients, 'seconds': a.load_seconds}
-        bag = reliability.sim_bag('lab', 20.0, 30.0, gt_every=30)
+        bag = reliability.replay_bag('lab', 20.0, 30.0, gt_every=30)
         res['bag'] = os.path.relpath(bag, ROOT)
         pipe = Pipeline(self.ros)
         play = None
@@ -171,7 +174,7 @@ class Stress:
         a = self.args
         res = self.results['replay'] = {'seconds': a.replay_seconds}
         bag_seconds = 48.0
-        bag = reliability.sim_bag('warehouse', bag_seconds, 10.0, speed=1.0, gt_every=20)
+        bag = reliability.replay_bag('warehouse', bag_seconds, 10.0, speed=1.0, gt_every=20)
         res['bag'] = os.path.relpath(bag, ROOT)
         loop_s = bag_seconds / a.replay_rate
         pipe = Pipeline(self.ros)
@@ -279,11 +282,11 @@ class Stress:
     def kills(self) -> None:
         a = self.args
         res = self.results['kills'] = {'cycles': a.kill_cycles}
-        bag = reliability.sim_bag('lab', 30.0, 10.0)
+        bag = reliability.replay_bag('lab', 30.0, 10.0)
         map_dir = os.path.join(self.ros.home, 'kill_maps')
         os.makedirs(map_dir, exist_ok=True)
-        index = os.path.join(map_dir, 'objects.json')
-        pipe = Pipeline(self.ros, ['map_dir:=%s' % map_dir, 'autosave_period:=2.0'])
+        period = 2.0
+        pipe = Pipeline(self.ros, ['map_dir:=%s' % map_dir, 'autosave_period:=%g' % period])
         play = None
         cycles = []
         used_ids: Dict[int, float] = {}    # every ID seen -> its first_seen
@@ -293,16 +296,12 @@ class Stress:
             play = reliability.play(self.ros, bag, 0.5, log_name='kills_play')
             for k in range(a.kill_cycles):
                 time.sleep(3.0)
-                before, m = self._after_autosave(client, index)
-                _wait_change(index, m, 15.0)
-                pipe.sigkill('/world')
-                saved = reliability_read_map(map_dir)
+                before, _ = reliability.kill_world_after_autosave(pipe, client, map_dir, period)
+                saved = reliability.saved_snapshot(map_dir)
                 pipe.start('/world')
                 pipe.wait_ready(nodes=['/world'])
                 reloaded = client.snapshot()
-                gone = [i for i, o in before.items() if o['confirmed'] and i not in saved]
-                lost = [i for i in gone if fused_into(before[i], saved) is None]
-                fused = [i for i in gone if i not in lost]
+                lost, fused = lost_objects(before, saved)
                 # the bag streams on during the restart: an unconfirmed saved object may be
                 # cleaned up at once, a confirmed one may be fused into another by a new view
                 missing = sorted(i for i, o in saved.items() if o['confirmed'] and i not in reloaded
@@ -345,43 +344,6 @@ class Stress:
         self.check('kills', not logs, 'no exception in the node logs%s'
                    % ((': ' + logs[0]) if logs else ''))
 
-    @staticmethod
-    def _after_autosave(client: WorldClient, index: str):
-        """A snapshot taken right after an autosave completed (before the next one starts),
-        and the index marker of that autosave."""
-        for _ in range(20):
-            m = _marker(index)
-            _wait_change(index, m, 15.0)
-            seen = time.monotonic()
-            m = _marker(index)
-            snap = client.snapshot()
-            if time.monotonic() - seen < 1.0:
-                return snap, m
-        raise RuntimeError('get_all never answered within 1 s of an autosave')
-
-
-def _marker(path: str):
-    try:
-        st = os.stat(path)
-        return st.st_ino, st.st_mtime_ns
-    except OSError:
-        return None
-
-
-def _wait_change(path: str, marker, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while _marker(path) == marker:
-        if time.monotonic() > deadline:
-            raise RuntimeError('no autosave of %s within %.0f s' % (path, timeout))
-        time.sleep(0.02)
-
-
-def reliability_read_map(map_dir: str) -> Dict[int, dict]:
-    from semantic_mapping.world import read_map
-    return {o.id: {'label': o.label, 'n_detections': o.n_detections, 'confirmed': o.confirmed,
-                   'first_seen': o.first_seen, 'centroid': tuple(float(v) for v in o.centroid)}
-            for o in read_map(map_dir).objects}
-
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
@@ -406,11 +368,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     os.makedirs(OUT, exist_ok=True)
     t_start = time.monotonic()
     with RosSession(keep_logs=args.keep_logs) as ros:
-        os.environ['ROS_MASTER_URI'] = ros.uri
-        os.environ['ROS_IP'] = '127.0.0.1'
         xmlrpc.client.ServerProxy(ros.uri).setParam('/stress', '/use_sim_time', True)
+        ros.init_node('stress')
         import rospy
-        rospy.init_node('stress', anonymous=True, disable_signals=True)
         stress = Stress(ros, args)
         try:
             for part in parts:

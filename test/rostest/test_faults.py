@@ -16,6 +16,7 @@ detection (ground-truth backend), mapping and world nodes, each in its own rosla
 import os
 import random
 import shutil
+import sys
 import tempfile
 import time
 import unittest
@@ -24,22 +25,17 @@ import numpy as np
 import rospy
 import rostest
 
-from semantic_mapping.ros import reliability
-from semantic_mapping.ros.reliability import Pipeline, WorldClient, fused_into
-from semantic_mapping.ros.session import wait_until_settled
-from semantic_mapping.testing import box_surface
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel, read_map, save_map
 from semantic_mapping.world import persistence
 
-
-def _marker(path):
-    """(inode, mtime) of the saved map's index: changes with every completed save."""
-    try:
-        st = os.stat(path)
-        return st.st_ino, st.st_mtime_ns
-    except OSError:
-        return None
+# test/support (the development tooling), through the workspace's link to the repository
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.realpath(__file__)), '..'))
+from support import reliability  # noqa: E402
+from support.reliability import Pipeline, lost_objects  # noqa: E402
+from support.session import RosSession, wait_until_settled  # noqa: E402
+from support.testing import box_surface  # noqa: E402
+from support.world_client import WorldClient, summary  # noqa: E402
 
 
 def _wait(cond, timeout, what, interval=0.1):
@@ -57,10 +53,10 @@ class FaultsTest(unittest.TestCase):
     def setUpClass(cls):
         cls.rate = float(rospy.get_param('~play_rate', 1.0))
         cls.period = float(rospy.get_param('~autosave_period', 2.0))
-        cls.bag = reliability.sim_bag('lab', float(rospy.get_param('~bag_seconds', 30.0)),
-                                      float(rospy.get_param('~bag_rate', 10.0)))
+        cls.bag = reliability.replay_bag('lab', float(rospy.get_param('~bag_seconds', 30.0)),
+                                         float(rospy.get_param('~bag_rate', 10.0)))
         cls.tmp = tempfile.mkdtemp(prefix='faults_test_')
-        cls.ros = reliability.attach_session(os.path.join(cls.tmp, 'ros'))
+        cls.ros = RosSession.attach(os.path.join(cls.tmp, 'ros'))
 
     @classmethod
     def tearDownClass(cls):
@@ -84,7 +80,6 @@ class FaultsTest(unittest.TestCase):
     def test_world_sigkill_after_autosave_reloads_the_map(self):
         map_dir = os.path.join(self.tmp, 'maps')
         os.makedirs(map_dir)
-        index = os.path.join(map_dir, 'objects.json')
         self.pipe = Pipeline(self.ros, ['map_dir:=%s' % map_dir,
                                         'autosave_period:=%g' % self.period])
         self.pipe.start_all()
@@ -94,37 +89,22 @@ class FaultsTest(unittest.TestCase):
         _wait(lambda: len(client.get_all(confirmed_only=True)) >= 3, 60.0 / self.rate,
               'three confirmed objects')
         # a snapshot taken right after one autosave completed, then the next autosave (whose
-        # snapshot is later), then SIGKILL at once
-        deadline = time.monotonic() + 60.0
-        while True:
-            m1 = _marker(index)
-            _wait(lambda: _marker(index) != m1, 4 * self.period + 10.0, 'an autosave')
-            seen = time.monotonic()
-            m1 = _marker(index)
-            before = client.snapshot()
-            if time.monotonic() - seen < 0.5 * self.period:
-                break    # taken before the next autosave can have started
-            self.assertLess(time.monotonic(), deadline, 'get_all too slow to fall between saves')
-        _wait(lambda: _marker(index) != m1, 4 * self.period + 10.0, 'the next autosave')
-        world_pid = self.pipe.sigkill('/world')
+        # map is later than the snapshot), then SIGKILL at once
+        before, world_pid = reliability.kill_world_after_autosave(self.pipe, client, map_dir,
+                                                                  self.period)
         self.assertTrue(self.play.poll() is None, 'the bag ended before the kill: not mid-run')
         saved = read_map(map_dir)
         saved_objs = {o.id: o for o in saved.objects}
-        confirmed_before = {i: o for i, o in before.items() if o['confirmed']}
-        self.assertGreaterEqual(len(confirmed_before), 3)
-        lost = []
-        for oid, o in confirmed_before.items():
+        self.assertGreaterEqual(sum(o['confirmed'] for o in before.values()), 3)
+        for oid, o in before.items():
             s = saved_objs.get(oid)
-            if s is None:
-                if fused_into(o, {i: {'label': x.label, 'n_detections': x.n_detections,
-                                      'first_seen': x.first_seen, 'centroid': tuple(x.centroid)}
-                                  for i, x in saved_objs.items()}) is None:
-                    lost.append((oid, o['label']))
-                continue
-            self.assertAlmostEqual(s.first_seen, o['first_seen'], places=3)
-            self.assertGreaterEqual(s.n_detections, o['n_detections'])
-        self.assertEqual(lost, [], 'confirmed before the last autosave, missing from the saved '
-                                   'map (pid %d killed)' % world_pid)
+            if o['confirmed'] and s is not None:
+                self.assertAlmostEqual(s.first_seen, o['first_seen'], places=3)
+                self.assertGreaterEqual(s.n_detections, o['n_detections'])
+        lost, _ = lost_objects(before, {i: summary(x) for i, x in saved_objs.items()})
+        self.assertEqual([(i, before[i]['label']) for i in lost], [],
+                         'confirmed before the last autosave, missing from the saved map (pid %d '
+                         'killed)' % world_pid)
 
         # restart once the first part of the bag has ended: the node must load the file as is
         self.play.wait(60.0 / self.rate)
@@ -178,9 +158,9 @@ class FaultsTest(unittest.TestCase):
             _wait(lambda: detections() >= total + 20, 60.0 / self.rate,
                   'the map to grow after %s came back (from %d detections)' % (node, total))
             after = client.snapshot()
-            lost = [(i, o['label']) for i, o in still.items() if o['confirmed']
-                    and i not in after and fused_into(o, after) is None]
-            self.assertEqual(lost, [], 'confirmed objects lost after %s came back' % node)
+            lost, _ = lost_objects(still, after)
+            self.assertEqual([(i, still[i]['label']) for i in lost], [],
+                             'confirmed objects lost after %s came back' % node)
         self.assertEqual(self.pipe.pid('/world'), world_pid)
         self.assertEqual(self._world_log_problems(), [])
 

@@ -12,6 +12,7 @@ service is printed (the long run, 4 clients x 60 s, is ``scripts/stress.py``).
 
 import os
 import shutil
+import sys
 import tempfile
 import time
 import unittest
@@ -19,17 +20,21 @@ import unittest
 import rospy
 import rostest
 
-from semantic_mapping.ros import reliability
-from semantic_mapping.ros.reliability import Pipeline, WorldClient
+# test/support (the development tooling), through the workspace's link to the repository
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.realpath(__file__)), '..'))
+from support import reliability  # noqa: E402
+from support.reliability import Pipeline  # noqa: E402
+from support.session import RosSession  # noqa: E402
+from support.world_client import WorldClient  # noqa: E402
 
 
 class LoadTest(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
-        cls.bag = reliability.sim_bag('lab', float(rospy.get_param('~bag_seconds', 30.0)),
-                                      float(rospy.get_param('~bag_rate', 10.0)))
+        cls.bag = reliability.replay_bag('lab', float(rospy.get_param('~bag_seconds', 30.0)),
+                                         float(rospy.get_param('~bag_rate', 10.0)))
         cls.tmp = tempfile.mkdtemp(prefix='load_test_')
-        cls.ros = reliability.attach_session(os.path.join(cls.tmp, 'ros'))
+        cls.ros = RosSession.attach(os.path.join(cls.tmp, 'ros'))
         cls.pipe = Pipeline(cls.ros)
         cls.play = None
         try:

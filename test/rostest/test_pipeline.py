@@ -17,10 +17,11 @@ import rostest
 from geometry_msgs.msg import Point
 
 from semantic_mapping.eval.labelcloud import points_in_box, read_labels
-from semantic_mapping.ros.session import wait_until_settled
 from semantic_mapping.srv import GetAllObjects, QueryObjects
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
+sys.path.insert(0, os.path.join(ROOT, 'test'))      # the development tooling, test/support
+from support.session import wait_until_settled  # noqa: E402
 
 
 class PipelineTest(unittest.TestCase):

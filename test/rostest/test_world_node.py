@@ -6,6 +6,7 @@ node (over ~load_map, and at start-up from ~map_dir)."""
 import os
 import signal
 import subprocess
+import sys
 import time
 import unittest
 
@@ -18,11 +19,14 @@ from geometry_msgs.msg import Point
 from visualization_msgs.msg import Marker, MarkerArray
 
 from semantic_mapping.msg import ObjectArray
-from semantic_mapping import testing
 from semantic_mapping.ros import conversions
 from semantic_mapping.srv import (GetAllObjects, LoadMap, QueryObjects, RemoveObjects,
                                   SaveMap)
 from semantic_mapping.types import ObjectRecord, OrientedBox
+
+# test/support (the development tooling), through the workspace's link to the repository
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.realpath(__file__)), '..'))
+from support import testing  # noqa: E402
 
 
 def box_surface(center, size, step=0.03, seed=0):

@@ -2,10 +2,14 @@
 (run through scripts/rosenv.sh, as make test does)."""
 
 import os
+import sys
 
 import pytest
 
 from semantic_mapping.paths import shared_path
+
+# the development tooling shared with scripts/ and bench/ (test/support, imported as `support`)
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
 
 # Open3D's multi-threaded outlier removal does not give the same cloud twice; the nodes (launch
 # files) and tools run it with one OpenMP thread, and so do the tests (set before Open3D loads).

@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from fuzz_common import fuzz
-from semantic_mapping import occupancy, testing
+from support import testing
+from semantic_mapping import occupancy
 from semantic_mapping.cloud import CloudFilterConfig
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel

@@ -1,9 +1,17 @@
-"""The checks behind the fault and load tests (semantic_mapping.ros.reliability), on made-up
-call records and logs: they must report what they are meant to catch."""
+"""The checks behind the fault and load tests (test/support/reliability.py), on made-up call
+records, maps and logs: they must report what they are meant to catch."""
 
 import math
+import threading
+import time
 
-from semantic_mapping.ros import reliability
+import numpy as np
+import pytest
+
+from semantic_mapping.types import ObjectRecord, OrientedBox
+from semantic_mapping.world import WorldConfig, WorldModel, save_map
+from support import reliability, testing
+from support.world_client import summary
 
 
 def _calls(index, *calls):
@@ -73,3 +81,54 @@ def test_log_problems_finds_tracebacks_but_not_the_clients_or_the_master(tmp_pat
     assert found[0].startswith('world_1.out:') and 'ValueError: boom' in found[0]
     assert 'after' not in found[0]
     assert reliability.log_problems(str(tmp_path), ignore=['Exception in thread']) != found
+
+
+def test_lost_objects_tells_lost_from_fused():
+    chair = {'label': 'chair', 'n_detections': 5, 'first_seen': 10.0, 'centroid': (0, 0, 0),
+             'confirmed': True}
+    before = {1: chair, 2: dict(chair, centroid=(5.0, 0, 0)), 3: dict(chair, confirmed=False),
+              4: chair}
+    after = {4: dict(chair, n_detections=12, first_seen=9.0, centroid=(0.2, 0, 0))}
+    # 1 may have been fused into 4; nothing near 2; 3 was never confirmed; 4 is still there
+    assert reliability.lost_objects(before, after) == ([2], [1])
+
+
+def _saved_map(path, n):
+    model = WorldModel(WorldConfig())
+    for i in range(n):
+        pts = testing.box_surface((2.0 * i, 0.0, 0.5), (0.5, 0.5, 1.0))
+        model.update([ObjectRecord(label='chair', class_id=56, score=0.9, points=pts,
+                                   centroid=pts.mean(axis=0).astype(np.float64),
+                                   box=OrientedBox.empty(), stamp=1.0 + i)], 1.0 + i)
+    save_map(path, model.objects(), next_id=model.next_id)
+    return model
+
+
+def test_saved_snapshot_summarizes_like_the_service(tmp_path):
+    model = _saved_map(str(tmp_path / 'm'), 3)
+    snap = reliability.saved_snapshot(str(tmp_path / 'm'))
+    assert sorted(snap) == sorted(o.id for o in model.objects())
+    for o in model.objects():
+        s = snap[o.id]
+        assert s == summary(o)
+        assert s['label'] == 'chair' and s['first_seen'] == pytest.approx(o.first_seen)
+        assert all(isinstance(v, float) for v in s['centroid'])
+        assert np.allclose(s['centroid'], o.centroid)
+
+
+def test_wait_for_autosave_sees_a_new_save_and_times_out_without_one(tmp_path):
+    path = str(tmp_path / 'm')
+    assert reliability.autosave_marker(path) is None
+    _saved_map(path, 1)
+    marker = reliability.autosave_marker(path)
+    assert marker is not None
+    with pytest.raises(TimeoutError):
+        reliability.wait_for_autosave(path, marker, 0.2)
+    saver = threading.Timer(0.3, _saved_map, (path, 2))
+    saver.start()
+    t0 = time.monotonic()
+    reliability.wait_for_autosave(path, marker, 10.0)
+    saver.join()
+    assert time.monotonic() - t0 >= 0.25
+    assert reliability.autosave_marker(path) != marker
+    assert len(reliability.saved_snapshot(path)) == 2

@@ -6,11 +6,12 @@ import threading
 import numpy as np
 import pytest
 
-from semantic_mapping import occupancy, testing
+from semantic_mapping import occupancy
 from semantic_mapping.cloud import oriented_box
 from semantic_mapping.config import ConfigError, config_from_dict, load_yaml
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import LabelVote, WorldConfig, WorldModel, majority_label
+from support import testing
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 

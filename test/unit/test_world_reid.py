@@ -3,9 +3,10 @@ the cases that fragmented chairs on the simulated lab scene."""
 
 import numpy as np
 
-from semantic_mapping import occupancy, testing
+from semantic_mapping import occupancy
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel
+from support import testing
 
 
 def surface(center, size=(0.5, 0.5, 0.9), step=0.03):

@@ -1,11 +1,12 @@
 """Fault and load tooling for the live pipeline (test/rostest/faults.test, load.test,
-scripts/stress.py): start the real nodes with roslaunch, SIGKILL one by its node name, play a
-simulator bag, hammer the world node's services from several client processes, sample a node's
-memory, scan the node logs for exceptions, and check the map's consistency afterwards.
+scripts/stress.py): start the real nodes with roslaunch, SIGKILL one by its node name (the world
+node right after an autosave: :func:`kill_world_after_autosave`), play a simulator bag, hammer
+the world node's services from several client processes, sample a node's memory, scan the node
+logs for exceptions, and check the map's consistency afterwards.
 
-Everything runs through a :class:`~semantic_mapping.ros.session.RosSession`, so every process
-started here ends when the session closes; :func:`attach_session` makes one for a master that
-already runs (rostest's).
+Everything runs through a :class:`~support.session.RosSession`, so every process started here
+ends when the session closes (:meth:`~support.session.RosSession.attach` makes one for a master
+that already runs, rostest's).
 """
 
 from __future__ import annotations
@@ -23,11 +24,11 @@ import time
 import xmlrpc.client
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from semantic_mapping.ros.session import RosSession, wait_until_settled
+from support import ROOT, TEST_DIR, bags
+from support.session import RosSession
+from support.world_client import WorldClient, summary
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(
-    os.path.realpath(__file__)))))
-#: cached simulator bags and stress results (git-ignored)
+#: cached simulator bags of the reliability runs (git-ignored)
 CACHE_DIR = os.path.join(ROOT, 'stress', 'out', 'cache')
 
 #: node name -> launch file of the package that starts it
@@ -37,50 +38,28 @@ LAUNCH_FILES = {'/detection': 'detection.launch', '/mapping': 'mapping.launch',
 
 # ------------------------------------------------------------------------------------ inputs
 
-def sim_bag(scene: str = 'lab', seconds: float = 30.0, rate: float = 10.0,
-            speed: Optional[float] = None, gt_every: int = 10, timeout: float = 900.0) -> str:
-    """A simulator bag in :data:`CACHE_DIR` (recorded by ``tools/make_sim_bag`` when missing or
-    stale, then reused). Colour noise is off (``colour_sigma=0``: the bag compresses ~2.5x);
-    depth noise is the default ``realsense`` preset. ``speed`` (m/s) overrides the base's speed
-    (the large ``warehouse`` loop takes 116 s at the default 0.4 m/s)."""
-    os.makedirs(CACHE_DIR, exist_ok=True)
-    name = '%s_%gs_%gHz%s' % (scene, seconds, rate, '_v%g' % speed if speed else '')
-    bag = os.path.join(CACHE_DIR, name + '.bag')
-    config = os.path.join(CACHE_DIR, name + '_sim.yaml')
-    import yaml
-    with open(os.path.join(ROOT, 'config', 'sim.yaml')) as f:
-        values = yaml.safe_load(f)
-    values.update({'scene': scene, 'rate': float(rate)})
-    if speed:
-        values['speed'] = float(speed)
-    with open(config, 'w') as f:
-        yaml.safe_dump(values, f)
-    cmd = [sys.executable, os.path.join(ROOT, 'tools', 'make_sim_bag'), '--config', config,
-           '--seconds', str(seconds), '--noise-set', 'colour_sigma=0', '--gt-every',
-           str(gt_every), '--out', bag]
-    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=timeout)
-    if p.returncode != 0:
-        raise RuntimeError('make_sim_bag failed (%d):\n%s'
-                           % (p.returncode, p.stdout.decode('utf-8', 'replace')[-3000:]))
-    return bag
+def replay_bag(scene: str = 'lab', seconds: float = 30.0, rate: float = 10.0,
+               speed: Optional[float] = None, gt_every: int = 10) -> str:
+    """The reliability runs' recording (:func:`support.bags.sim_bag` in :data:`CACHE_DIR`):
+    colour noise off (``colour_sigma=0``: the bag compresses ~2.5x), depth noise the default
+    ``realsense`` preset. ``speed`` (m/s) overrides the base's speed (the large ``warehouse``
+    loop takes 116 s at the default 0.4 m/s). Returns the bag's path."""
+    return bags.sim_bag(CACHE_DIR, scene, seconds, rate, speed=speed, gt_every=gt_every,
+                        noise_set={'colour_sigma': 0.0})
 
 
-# ----------------------------------------------------------------------------------- session
-
-def attach_session(home: str) -> RosSession:
-    """A :class:`RosSession` for the master in ``ROS_MASTER_URI`` (e.g. rostest's), with its
-    ROS_HOME and logs in ``home``; :meth:`RosSession.close` ends what it started, not the
-    master."""
-    ros = RosSession(home=home)
-    ros.uri = os.environ['ROS_MASTER_URI']
-    ros.env['ROS_MASTER_URI'] = ros.uri
-    os.makedirs(ros.env['ROS_LOG_DIR'], exist_ok=True)
-    return ros
-
+# ----------------------------------------------------------------------------------- nodes
 
 class Pipeline:
     """The detection (ground-truth backend), mapping and world nodes, each in its own
-    ``roslaunch`` so that one can be killed and started again."""
+    ``roslaunch`` so that one can be killed and started again.
+
+    Attributes:
+        ros: the session the roslaunches run in.
+        world_args: extra ``world.launch`` args, e.g. ``['map_dir:=/tmp/m', 'autosave_period:=2']``.
+        launches: node name -> its running roslaunch.
+        starts: node name -> how many times it was started (names its log, ``world_2.out``).
+    """
 
     def __init__(self, ros: RosSession, world_args: Sequence[str] = ()):
         self.ros = ros
@@ -98,6 +77,7 @@ class Pipeline:
                                               log_name='%s_%d' % (node.strip('/'), n))
 
     def start_all(self, timeout: float = 90.0) -> None:
+        """Start world, mapping and detection; wait until they are ready (:meth:`wait_ready`)."""
         for node in ('/world', '/mapping', '/detection'):
             self.start(node)
         self.wait_ready(timeout)
@@ -169,11 +149,13 @@ class Pipeline:
         return pid
 
     def stop(self, node: str) -> None:
+        """End the node's roslaunch (SIGINT first: the node shuts down as on Ctrl-C)."""
         launch = self.launches.pop(node, None)
         if launch is not None:
             self.ros.stop(launch)
 
     def stop_all(self) -> None:
+        """:meth:`stop` every node started."""
         for node in ('/detection', '/mapping', '/world'):
             self.stop(node)
 
@@ -200,55 +182,12 @@ def play(ros: RosSession, bag: str, rate: float = 1.0, start: float = 0.0,
 
 # --------------------------------------------------------------------------------- the map
 
-class WorldClient:
-    """Service proxies to the world node (in a process that called ``rospy.init_node``)."""
-
-    def __init__(self, timeout: float = 60.0):
-        import rospy
-        from semantic_mapping import srv
-        for name in ('get_all_objects', 'query_objects', 'remove_objects', 'clean_up'):
-            rospy.wait_for_service('/world/' + name, timeout)
-        self.get_all_srv = rospy.ServiceProxy('/world/get_all_objects', srv.GetAllObjects)
-        self.query_srv = rospy.ServiceProxy('/world/query_objects', srv.QueryObjects)
-        self.remove_srv = rospy.ServiceProxy('/world/remove_objects', srv.RemoveObjects)
-        self.clean_up_srv = rospy.ServiceProxy('/world/clean_up', srv.CleanUp)
-
-    def get_all(self, confirmed_only: bool = False, include_clouds: bool = False):
-        return self.get_all_srv(confirmed_only=confirmed_only,
-                                include_clouds=include_clouds).objects
-
-    def query(self, center, radius: float, label: str = '', confirmed_only: bool = False,
-              include_clouds: bool = False):
-        from geometry_msgs.msg import Point
-        return self.query_srv(center=Point(*[float(v) for v in center]), radius=float(radius),
-                              label=label, confirmed_only=confirmed_only,
-                              include_clouds=include_clouds)
-
-    def snapshot(self) -> Dict[int, dict]:
-        """id -> summary of every object (label, n_detections, confirmed, first_seen, centroid)."""
-        return {o.id: summary(o) for o in self.get_all()}
-
-    def settled(self, timeout: float = 40.0, quiet: float = 3.0) -> Dict[int, dict]:
-        """The snapshot once the map has not changed for ``quiet`` seconds."""
-        def state():
-            objs = self.get_all()
-            return len(objs), sum(o.n_detections for o in objs)
-        wait_until_settled(state, timeout, quiet)
-        return self.snapshot()
-
-
-def summary(o) -> dict:
-    """The parts of an ``Object`` message the fault checks compare."""
-    return {'id': int(o.id), 'label': o.label, 'n_detections': int(o.n_detections),
-            'confirmed': bool(o.confirmed), 'first_seen': o.first_seen.to_sec(),
-            'centroid': (o.centroid.x, o.centroid.y, o.centroid.z)}
-
-
 def fused_into(missing: dict, later: Dict[int, dict], radius: float = 1.0) -> Optional[int]:
-    """The object of ``later`` that an object no longer there could have been fused into
-    (``fuse_fragments``; a fusion keeps the earlier ``first_seen`` and adds the detections):
-    same label, centroid within ``radius``, first seen no later, at least as many detections;
-    None if there is none (then the object was lost)."""
+    """The object of ``later`` (id -> :func:`~support.world_client.summary`) that an object no
+    longer there could have been fused into (``fuse_fragments``; a fusion keeps the earlier
+    ``first_seen`` and adds the detections): same label, centroid within ``radius`` metres,
+    first seen no later, at least as many detections; None if there is none (then the object
+    was lost)."""
     best = None
     for oid, o in later.items():
         if o['label'] != missing['label'] or o['n_detections'] < missing['n_detections'] \
@@ -258,6 +197,22 @@ def fused_into(missing: dict, later: Dict[int, dict], radius: float = 1.0) -> Op
         if d <= radius and (best is None or d < best[0]):
             best = (d, oid)
     return None if best is None else best[1]
+
+
+def lost_objects(before: Dict[int, dict], after: Dict[int, dict]) -> Tuple[List[int], List[int]]:
+    """The confirmed objects of ``before`` missing from ``after`` (both id ->
+    :func:`~support.world_client.summary`): (lost, fused), the IDs of those no object of
+    ``after`` could have absorbed (:func:`fused_into`) and of those one could."""
+    gone = sorted(i for i, o in before.items() if o['confirmed'] and i not in after)
+    lost = [i for i in gone if fused_into(before[i], after) is None]
+    return lost, [i for i in gone if i not in lost]
+
+
+def saved_snapshot(map_dir: str) -> Dict[int, dict]:
+    """id -> :func:`~support.world_client.summary` of the map saved in ``map_dir`` (what a
+    restarted world node loads)."""
+    from semantic_mapping.world import read_map
+    return {o.id: summary(o) for o in read_map(map_dir).objects}
 
 
 def consistency_problems(client: WorldClient, n_probes: int = 20, seed: int = 0) -> List[str]:
@@ -296,6 +251,60 @@ def consistency_problems(client: WorldClient, n_probes: int = 20, seed: int = 0)
         if dists != sorted(dists):
             problems.append('query(%s, %.2f) not ordered nearest first' % (c, r))
     return problems
+
+
+# ----------------------------------------------------------------------------------- kills
+
+def autosave_marker(map_dir: str) -> Optional[Tuple[int, int]]:
+    """(inode, mtime ns) of the saved map's index: changes with every completed save (the
+    index is swapped in last); None while there is none."""
+    try:
+        st = os.stat(os.path.join(map_dir, 'objects.json'))
+        return st.st_ino, st.st_mtime_ns
+    except OSError:
+        return None
+
+
+def wait_for_autosave(map_dir: str, marker: Optional[Tuple[int, int]], timeout: float) -> None:
+    """Wait until a save completes after the one ``marker`` (:func:`autosave_marker`) saw.
+
+    Raises:
+        TimeoutError: none within ``timeout`` seconds.
+    """
+    deadline = time.monotonic() + timeout
+    while autosave_marker(map_dir) == marker:
+        if time.monotonic() > deadline:
+            raise TimeoutError('no autosave of %s within %.0f s' % (map_dir, timeout))
+        time.sleep(0.02)
+
+
+def kill_world_after_autosave(pipe: Pipeline, client: WorldClient, map_dir: str,
+                              period: float, tries: int = 20) -> Tuple[Dict[int, dict], int]:
+    """The world node's crash right after an autosave, with a snapshot that the save must hold.
+
+    Takes :meth:`WorldClient.snapshot` right after one autosave into ``map_dir`` completed
+    (answered within ``period / 2`` seconds of it, so before the next can have started; at most
+    ``tries`` attempts), waits for the next autosave (whose map is later than the snapshot) and
+    SIGKILLs the world node at once. ``period``: the node's ``autosave_period``, s.
+
+    Returns:
+        (the snapshot, the killed PID).
+
+    Raises:
+        TimeoutError: no autosave within ``4 period + 10`` s, or no snapshot fast enough.
+    """
+    timeout = 4.0 * period + 10.0
+    for _ in range(tries):
+        marker = autosave_marker(map_dir)
+        wait_for_autosave(map_dir, marker, timeout)
+        seen = time.monotonic()
+        marker = autosave_marker(map_dir)
+        before = client.snapshot()
+        if time.monotonic() - seen < 0.5 * period:
+            wait_for_autosave(map_dir, marker, timeout)
+            return before, pipe.sigkill('/world')
+    raise TimeoutError('get_all never answered within %.1f s of an autosave (%d tries)'
+                       % (0.5 * period, tries))
 
 
 # ------------------------------------------------------------------------------------ load
@@ -343,13 +352,13 @@ def _client_main(index: int, seconds: float, seed: int, out_path: str,
                     rec['error'] = 'query refused: %s' % ans.message
             elif op == 'remove':
                 oid = rng.choice(known)[0]
-                ans = client.remove_srv(ids=[oid])
+                ans = client.remove([oid])
                 rec['removed'] = list(ans.removed)
                 rec['not_found'] = list(ans.not_found)
                 known = [k for k in known if k[0] != oid]
                 last_remove = time.monotonic()
             else:
-                rec['removed'] = list(client.clean_up_srv().removed)
+                rec['removed'] = client.clean_up()
         except Exception as exc:  # noqa: BLE001 - every failure is counted
             rec['error'] = repr(exc)
         rec['t0'], rec['t1'] = t0, time.monotonic()
@@ -367,7 +376,7 @@ def _write_json(path: str, data) -> None:
 def run_clients(ros: RosSession, n_clients: int, seconds: float, out_dir: str, seed: int = 0,
                 remove_every: float = 1.0) -> List[dict]:
     """``n_clients`` load clients in parallel, each its own process and ROS node
-    (``python -m semantic_mapping.ros.reliability client``); returns their call lists. A client
+    (``python -m support.reliability client`` in ``test/``); returns their call lists. A client
     that does not finish is reported as one failed call."""
     os.makedirs(out_dir, exist_ok=True)
     procs = []
@@ -375,10 +384,10 @@ def run_clients(ros: RosSession, n_clients: int, seconds: float, out_dir: str, s
         path = os.path.join(out_dir, 'client_%d.json' % i)
         if os.path.exists(path):
             os.remove(path)
-        cmd = [sys.executable, '-m', 'semantic_mapping.ros.reliability', 'client', '--index',
+        cmd = [sys.executable, '-m', 'support.reliability', 'client', '--index',
                str(i), '--seconds', str(seconds), '--seed', str(seed * 1000 + i), '--out', path,
                '--remove-every', str(remove_every)]
-        procs.append((ros.popen(cmd, log_name='load_client_%d' % i), path))
+        procs.append((ros.popen(cmd, log_name='load_client_%d' % i, cwd=TEST_DIR), path))
     results = []
     for i, (p, path) in enumerate(procs):
         try:
@@ -448,6 +457,7 @@ def load_problems(results: Sequence[dict]) -> List[str]:
 
 
 def removed_ids(results: Sequence[dict]) -> List[int]:
+    """Every object ID that a remove or clean-up call of ``results`` removed, sorted."""
     return sorted({oid for r in results for c in r['calls'] for oid in c.get('removed', [])})
 
 
@@ -467,6 +477,7 @@ class RssSampler(threading.Thread):
         self.t0 = time.monotonic()
 
     def run(self) -> None:
+        """The sampling loop (the thread's body), until :meth:`stop` or the process ends."""
         while not self._stop_event.is_set():
             try:
                 rss = self.proc.memory_info().rss / 2.0 ** 20
@@ -476,6 +487,7 @@ class RssSampler(threading.Thread):
             self._stop_event.wait(self.period)
 
     def stop(self) -> None:
+        """End the sampling and wait for the thread (at most 5 s)."""
         self._stop_event.set()
         self.join(5.0)
 
@@ -524,6 +536,7 @@ def log_problems(log_dir: str, ignore: Sequence[str] = ()) -> List[str]:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``python -m support.reliability client ...``: one load client (:func:`run_clients`)."""
     import argparse
     ap = argparse.ArgumentParser(description='one load client of the world node (see run_clients)')
     ap.add_argument('role', choices=['client'])

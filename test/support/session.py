@@ -1,8 +1,10 @@
-"""A private ROS master and the processes around it, for the demo, tools and tests.
+"""A private ROS master and the processes around it, for the demo, the stress runs, the
+benchmarks and the tests (nothing installed uses it).
 
 :class:`RosSession` starts ``rosmaster --core`` on a free port with ``ROS_HOME`` and the logs in
-a temporary directory, runs ``roslaunch`` / ``rosbag`` / ``rosservice`` against it and ends every
-process it started (process groups: SIGINT, then SIGTERM, then SIGKILL) when it closes.
+a temporary directory, runs ``roslaunch`` / ``rosbag`` / ``rosservice`` against it, makes the
+calling process a node of it (:meth:`RosSession.init_node`) and ends every process it started
+(process groups: SIGINT, then SIGTERM, then SIGKILL) when it closes.
 """
 
 from __future__ import annotations
@@ -46,7 +48,6 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-
 def end_process_group(p: subprocess.Popen, int_timeout: float = 10.0,
                       term_timeout: float = 3.0) -> Optional[int]:
     """End the process group led by ``p`` (started with ``start_new_session=True``): SIGINT
@@ -70,6 +71,7 @@ def end_process_group(p: subprocess.Popen, int_timeout: float = 10.0,
     except (ProcessLookupError, PermissionError):
         pass
     return p.returncode
+
 
 class RosSession:
     """A ROS master on a free port and the processes started against it.
@@ -99,6 +101,17 @@ class RosSession:
         self.env.pop('ROS_HOSTNAME', None)
         self._procs: List[subprocess.Popen] = []
         self._master: Optional[subprocess.Popen] = None
+
+    @classmethod
+    def attach(cls, home: str) -> 'RosSession':
+        """A session for the master already in ``ROS_MASTER_URI`` (e.g. rostest's), with its
+        ROS_HOME and logs in ``home``: :meth:`close` ends what it started, not the master (do
+        not call :meth:`start`)."""
+        ros = cls(home=home)
+        ros.uri = os.environ['ROS_MASTER_URI']
+        ros.env['ROS_MASTER_URI'] = ros.uri
+        os.makedirs(ros.env['ROS_LOG_DIR'], exist_ok=True)
+        return ros
 
     # ------------------------------------------------------------------------------ lifecycle
     def __enter__(self) -> 'RosSession':
@@ -139,8 +152,19 @@ class RosSession:
         if self._own_home and not self.keep_logs:
             shutil.rmtree(self.home, ignore_errors=True)
 
+    def init_node(self, name: str) -> None:
+        """Make this process a ROS node of this session's master:
+        ``rospy.init_node(name, anonymous=True, disable_signals=True)`` with ``ROS_MASTER_URI``
+        and ``ROS_IP`` set to the session's (rospy reads them once, from the environment; a
+        process can be a node of one master only, once)."""
+        os.environ['ROS_MASTER_URI'] = self.uri
+        os.environ['ROS_IP'] = '127.0.0.1'
+        import rospy
+        rospy.init_node(name, anonymous=True, disable_signals=True)
+
     # ------------------------------------------------------------------------------ processes
     def log_path(self, name: str) -> str:
+        """``<ROS_LOG_DIR>/<name>.out``: where :meth:`popen` writes a process's output."""
         return os.path.join(self.env['ROS_LOG_DIR'], '%s.out' % name)
 
     def popen(self, cmd: Sequence[str], log_name: Optional[str] = None,
@@ -192,6 +216,7 @@ class RosSession:
         return state
 
     def nodes(self) -> List[str]:
+        """Every node name the master knows (publishing, subscribing or serving), sorted."""
         names = set()
         for group in self.system_state():
             for _, members in group:
@@ -199,6 +224,7 @@ class RosSession:
         return sorted(names)
 
     def services(self) -> List[str]:
+        """Every advertised service name, sorted."""
         return sorted(name for name, _ in self.system_state()[2])
 
     def wait_for_nodes(self, names: Sequence[str], timeout: float = 30.0) -> List[str]:
