@@ -256,8 +256,8 @@ def consistency_problems(client: WorldClient, n_probes: int = 20, seed: int = 0)
 # ----------------------------------------------------------------------------------- kills
 
 def autosave_marker(map_dir: str) -> Optional[Tuple[int, int]]:
-    """(inode, mtime ns) of the saved map's index: changes with every completed save (the
-    index is swapped in last); None while there is none."""
+    """(inode, mtime ns) of the saved map's index, ``objects.json``: changes with every
+    completed save (a save swaps in a whole new directory); None while there is none."""
     try:
         st = os.stat(os.path.join(map_dir, 'objects.json'))
         return st.st_ino, st.st_mtime_ns
