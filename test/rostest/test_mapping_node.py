@@ -306,7 +306,11 @@ class MappingTest(unittest.TestCase):
             self.clock.moving_x = moving_x
         back = self.clock.now() - seconds
         self.clock.set(back)
-        time.sleep(0.5)
+        # the clock thread ticks every 10 ms of wall time, slower on a loaded machine: wait
+        # for it rather than for a fixed wall time
+        deadline = time.time() + 10.0
+        while self.clock.now() <= back + 0.35 and time.time() < deadline:
+            time.sleep(0.05)
         self.assertGreater(self.clock.now(), back + 0.35)
         return back
 
