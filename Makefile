@@ -27,12 +27,13 @@ APT_PKGS := ros-core rosbash rosout catkin ros-message-generation ros-message-ru
 
 PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard msg/*.msg srv/*.srv)
 
-.PHONY: help setup apt venv links build test py38 demo bench stress clean
+.PHONY: help setup apt venv links build test py38 demo eval-real bench stress clean
 
 help:
 	@echo "make demo   - run the pipeline on the built-in data (does set-up first)"
 	@echo "make test   - unit tests, rostests and the Python 3.8 check (does set-up first)"
 	@echo "make setup  - apt packages, .venv, catkin workspace in .ws (idempotent)"
+	@echo "make eval-real - map the shared real clip (ONNX detector) and score it against its annotation"
 	@echo "make bench  - benchmarks (results in bench/)"
 	@echo "make stress - long fault, load and replay runs (minutes; results in stress/out/)"
 
@@ -93,6 +94,11 @@ py38: venv
 # make demo MODEL=m.onnx FRAMES=dir  the ONNX detector on a real RGB-D folder (7-Scenes / TUM)
 demo: setup
 	$(RUN) $(PY) $(ROOT)/scripts/demo.py $(if $(MODEL),--model $(MODEL)) $(if $(FRAMES),--frames $(FRAMES))
+
+# The shared real clip (7-Scenes redkitchen 0-299): map it with the real detector and score it
+# against data/redkitchen/annotations.json (make eval-real UPDATE=1 also rewrites the README's table).
+eval-real: setup
+	$(RUN) $(PY) $(ROOT)/scripts/eval_real.py $(if $(UPDATE),--update-readme)
 
 bench: setup
 	$(RUN) $(PY) -m bench

@@ -5,12 +5,14 @@ repository's ``tools/`` into a cache directory the caller names (``demo_output/c
 - :func:`sim_bag`: the simulator (``tools/make_sim_bag`` with ``config/sim.yaml``); the tool
   itself reuses a bag recorded with the same settings and simulator code, and records it again
   when either changed.
-- :func:`frames_bag`: a folder of RGB-D frames (``tools/frames_to_bag``), cached by folder name
-  and frame count.
+- :func:`frames_bag`: a folder of RGB-D frames (``tools/frames_to_bag``), cached by folder name,
+  frame count, the converter's arguments and its code.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 import subprocess
@@ -18,6 +20,13 @@ import sys
 from typing import Mapping, Optional, Sequence
 
 from support import ROOT
+
+#: the code that decides what frames_to_bag writes (a change records the bag again)
+CONVERTER_CODE = (('tools', 'frames_to_bag'),
+                  ('src', 'semantic_mapping', 'camera', 'frames.py'),
+                  ('src', 'semantic_mapping', 'camera', 'registration.py'),
+                  ('src', 'semantic_mapping', 'camera', 'config.py'),
+                  ('src', 'semantic_mapping', 'ros', 'bag_writer.py'))
 
 
 def run_tool(name: str, args: Sequence[str], timeout: float, quiet: bool = True) -> None:
@@ -80,16 +89,22 @@ def ground_truth_dir(bag: str) -> str:
 
 
 def frames_bag(folder: str, cache_dir: str, max_frames: int, quiet: bool = True,
-               timeout: float = 1800.0) -> str:
+               timeout: float = 1800.0, extra_args: Sequence[str] = ()) -> str:
     """A folder of RGB-D frames (7-Scenes or TUM layout) as a bag in ``cache_dir``, named by the
-    folder and ``max_frames`` (converted once; written under a temporary name first, so a
-    conversion that stops leaves no bag behind)."""
+    folder, ``max_frames`` and a digest of ``extra_args`` (more ``frames_to_bag`` arguments, e.g.
+    ``['--world-up', '0', '0', '1']``) and of the converter's code (so a bag converted by an
+    older converter is not reused); converted once, under a temporary name first, so a
+    conversion that stops leaves no bag behind."""
     name = re.sub(r'[^A-Za-z0-9_.-]', '_', os.path.basename(os.path.normpath(folder)))
-    bag = os.path.join(cache_dir, '%s_%d.bag' % (name, max_frames))
+    h = hashlib.sha256(json.dumps([list(extra_args)]).encode('utf-8'))
+    for part in CONVERTER_CODE:
+        with open(os.path.join(ROOT, *part), 'rb') as f:
+            h.update(f.read())
+    bag = os.path.join(cache_dir, '%s_%d_%s.bag' % (name, max_frames, h.hexdigest()[:10]))
     if os.path.exists(bag):
         return bag
     os.makedirs(cache_dir, exist_ok=True)
     run_tool('frames_to_bag', ['--in', folder, '--out', bag + '.part', '--max-frames',
-                               str(max_frames)], timeout, quiet)
+                               str(max_frames)] + list(extra_args), timeout, quiet)
     os.replace(bag + '.part', bag)
     return bag
