@@ -42,6 +42,8 @@ class StageStats:
             self.add(stage, time.perf_counter() - t0)
 
     def add(self, stage: str, seconds: float) -> None:
+        """One sample of ``seconds`` for ``stage`` (created on first use; beyond ``window`` samples
+        the oldest is dropped)."""
         with self._lock:
             q = self._samples.get(stage)
             if q is None:
@@ -49,10 +51,13 @@ class StageStats:
             q.append(float(seconds))
 
     def count(self, name: str, n: int = 1) -> None:
+        """Add ``n`` to the counter ``name`` (created at 0: ``count(name, 0)`` makes it show before
+        the first event)."""
         with self._lock:
             self._counters[name] = self._counters.get(name, 0) + int(n)
 
     def counters(self) -> Dict[str, int]:
+        """A copy of the counters, name -> int, in the order they were created."""
         with self._lock:
             return dict(self._counters)
 

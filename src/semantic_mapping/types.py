@@ -75,6 +75,7 @@ class OrientedBox:
 
     @staticmethod
     def empty() -> 'OrientedBox':
+        """A zero-size box at the origin with identity rotation (float64 arrays)."""
         return OrientedBox(np.zeros(3), np.eye(3), np.zeros(3))
 
 

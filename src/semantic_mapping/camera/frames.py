@@ -63,12 +63,19 @@ class FrameSource:
         raise NotImplementedError
 
     def frame(self, index: int) -> CameraFrame:
+        """Frame number ``index`` (from 0, below ``len(self)``).
+
+        Raises:
+            SourceError: the frame cannot be read; the text says why and what to do.
+        """
         raise NotImplementedError
 
     def static_transforms(self) -> List[FrameTransform]:
+        """Transforms that never change (sent once on ``/tf_static``); none by default."""
         return []
 
     def close(self) -> None:
+        """Release the device or files; nothing to do by default."""
         pass
 
     def __iter__(self) -> Iterator[CameraFrame]:
@@ -90,10 +97,16 @@ class SimSource(FrameSource):
         return self._n
 
     def static_transforms(self) -> List[FrameTransform]:
+        """The head's fixed ``camera_link_frame -> optical_frame`` rotation (no translation)."""
         c = self.cfg
         return [FrameTransform(c.camera_link_frame, c.optical_frame, self.sim.trajectory.T_link_optical())]
 
     def frame(self, index: int) -> CameraFrame:
+        """Render simulator frame ``index`` (deterministic, any order), stamped start_time + index /
+        rate seconds: noisy ``rgb`` and ``depth``, the exact ``instance_mask``, ``truth`` the
+        :class:`~semantic_mapping.sim.simulator.SimFrame`, and three transforms: world to odom
+        (identity), odom to base (the published odometry, drifting if configured) and base to
+        camera_link (the pan/tilt head)."""
         c = self.cfg
         f = self.sim.frame(index)
         tfs = [FrameTransform(c.world_frame, c.odom_frame, f.T_map_odom),
@@ -120,6 +133,12 @@ def _imread(path: str, flags: int) -> np.ndarray:
 
 
 def detect_format(folder: str) -> str:
+    """``'7scenes'`` when ``folder`` holds ``frame-*.color.*`` files, else ``'tum'`` when it holds
+    ``rgb.txt`` and ``depth.txt``.
+
+    Raises:
+        SourceError: neither layout.
+    """
     if glob.glob(os.path.join(folder, 'frame-*.color.*')):
         return '7scenes'
     if os.path.exists(os.path.join(folder, 'rgb.txt')) and os.path.exists(os.path.join(folder, 'depth.txt')):
@@ -232,6 +251,16 @@ class FolderSource(FrameSource):
         return len(self._items)
 
     def frame(self, index: int) -> CameraFrame:
+        """Frame ``index`` (modulo the number of frames) read from disk: rgb (H, W, 3) uint8, depth
+        (H, W) uint16 millimetres (TUM's 1/5000 m rescaled; 7-Scenes' 65535 made 0, then
+        re-projected into the colour camera when ``registered``), the colour intrinsics, and, when
+        the folder has poses, one ``world_frame -> optical_frame`` transform (turned so that
+        ``world_up`` is +z).
+
+        Raises:
+            SourceError: an image is missing or unreadable, the depth image is not one-channel
+                uint16, or depth and colour differ in size.
+        """
         stamp, cpath, dpath, pose = self._items[index % len(self._items)]
         bgr = _imread(cpath, cv2.IMREAD_COLOR)
         depth = _imread(dpath, cv2.IMREAD_UNCHANGED)
@@ -303,6 +332,13 @@ class RealSenseSource(FrameSource):
         return 1 << 62
 
     def frame(self, index: int) -> CameraFrame:
+        """The next aligned frame from the device; ``index`` is ignored (frames are numbered from
+        1 as they arrive). Stamp: the colour frame's librealsense timestamp (ms) in seconds; depth
+        in uint16 millimetres (the device's depth scale applied); no transforms.
+
+        Raises:
+            SourceError: no frame within 2 s.
+        """
         try:
             frames = self.align.process(self.pipeline.wait_for_frames(2000))
         except RuntimeError as exc:
@@ -316,6 +352,7 @@ class RealSenseSource(FrameSource):
                            frame_id=self.cfg.optical_frame)
 
     def close(self) -> None:
+        """Stop the device's pipeline."""
         self.pipeline.stop()
 
 

@@ -94,6 +94,7 @@ class GroundTruth:
 
     @property
     def label(self) -> str:
+        """The class name (``box.label``)."""
         return self.box.label
 
 

@@ -85,11 +85,14 @@ class FrameBagWriter:
         self.last_stamp = frame.stamp
 
     def close(self) -> None:
+        """Close the bag (once; later calls do nothing). Leaving the ``with`` block calls it."""
         if self._bag is not None:
             self._bag.close()
             self._bag = None
 
     def summary(self) -> str:
+        """One line for the log: the path, the frames written, the seconds from the first to the
+        last stamp, and the file's size in MiB."""
         size = os.path.getsize(self.path) if os.path.exists(self.path) else 0
         dur = (self.last_stamp - self.first_stamp) if self.frames else 0.0
         return '%s: %d frames, %.1f s, %.1f MiB' % (self.path, self.frames, dur, size / 2.0 ** 20)
@@ -107,6 +110,9 @@ class Progress:
         self._last = -1
 
     def update(self, done: int) -> None:
+        """Show ``done`` of ``total`` items with the rate (items per second since construction,
+        labelled fps) and the estimated seconds left: redrawn in place on a terminal, otherwise one
+        line per 10 % step and one at the end."""
         frac = done / self.total
         el = time.perf_counter() - self.t0
         eta = el / frac - el if frac > 0 else 0.0

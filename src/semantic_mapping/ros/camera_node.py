@@ -65,12 +65,20 @@ class CameraNode:
         rospy.on_shutdown(self.shutdown)
 
     def _next_index(self, count: int, t0: float) -> int:
+        """Source index of the next frame: for the simulator, the frame that the wall time since
+        ``t0`` (``time.monotonic`` seconds) reaches at the simulator's rate, so that frames are
+        skipped rather than slowed down when publishing falls behind; for other sources ``count``,
+        the frames taken since the (re)start."""
         if self.cfg.source == 'sim':
             # follow wall time so that the simulated robot moves at its real speed
             return int((time.monotonic() - t0) * self.source.rate)
         return count
 
     def _loop(self) -> None:
+        """The capture thread: read and publish frames at the configured rate until shutdown, or the
+        end of the source when ``loop`` is off (with ``loop`` on it starts again at frame 0).
+        Skipped simulator frames count as ``skipped``; a SourceError counts as ``capture_errors``,
+        is logged (throttled per kind) and the next frame is tried 0.1 s later."""
         rate = rospy.Rate(self.cfg.source == 'sim' and self.cfg.sim.rate or self.cfg.rate)
         t0, count, last = time.monotonic(), 0, -1
         n = len(self.source)
@@ -117,6 +125,8 @@ class CameraNode:
             self.pub_mask.publish(msgs.instance_mask)
 
     def shutdown(self) -> None:
+        """Ask the capture loop to end (it checks between frames), stop the diagnostics timer and
+        close the source; registered with ``rospy.on_shutdown``."""
         self._running = False
         self.diag.shutdown()
         self.source.close()

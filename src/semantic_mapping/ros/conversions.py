@@ -250,15 +250,20 @@ def matrix_to_transform(T: np.ndarray) -> Transform:
 
 
 def pose_to_matrix(p: Pose) -> np.ndarray:
+    """4x4 float64 of a geometry_msgs/Pose (quaternion normalized; a zero quaternion gives the
+    identity rotation), metres."""
     R = quaternion_to_rotation(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
     return make_transform(R, (p.position.x, p.position.y, p.position.z))
 
 
 def matrix_to_pose(T: np.ndarray) -> Pose:
+    """A geometry_msgs/Pose of ``T`` (4, 4) float64 (rotation part orthonormal; metres)."""
     return box_to_pose(T[:3, 3], T[:3, :3])
 
 
 def box_to_pose(center: Sequence[float], R: np.ndarray) -> Pose:
+    """The Pose of an oriented box: position ``center`` (3,) metres, orientation the quaternion of
+    ``R`` (3, 3), whose columns are the box axes."""
     x, y, z, w = rotation_to_quaternion(R)
     return Pose(position=Point(*(float(v) for v in center)), orientation=Quaternion(x, y, z, w))
 
@@ -531,6 +536,13 @@ def object_to_msg(obj: ObjectRecord, include_cloud: bool = True,
 
 
 def msg_to_object(msg: Object) -> ObjectRecord:
+    """An ObjectRecord of an Object message: cloud as (N, 3) float32 metres (non-finite points left
+    out), centroid (3,) and box as float64, stamps (header, ``first_seen``, ``last_seen``) as float
+    seconds.
+
+    Raises:
+        ConversionError: the cloud cannot be decoded (see :func:`cloud_to_points`).
+    """
     c = msg.centroid
     p = pose_to_matrix(msg.box_pose)
     s = msg.box_size

@@ -226,6 +226,9 @@ class DetectionNode:
 
     def _handle(self, color: Image, depth: Image, info: CameraInfo,
                 mask: Optional[Image]) -> None:
+        """One synchronized frame on the worker thread: detect and track, publish the
+        DetectionArray, log the processor's warnings (throttled per kind), and publish the annotated
+        debug image while someone subscribes to it."""
         with self.stats.time('callback'):
             msg, rgb, tracked = self.processor.process(color, depth, info, mask)
             self.pub.publish(msg)

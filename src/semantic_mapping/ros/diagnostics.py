@@ -17,6 +17,17 @@ from semantic_mapping.timing import StageStats
 
 
 class StatsPublisher:
+    """Publishes ``stats`` as one DiagnosticStatus on ``/diagnostics`` and logs a summary line.
+
+    Args:
+        stats: the node's timings and counters.
+        period: seconds (ROS time, at least 0.05) between messages; <= 0 publishes none.
+        log_every: seconds between ``loginfo`` lines of :meth:`StageStats.format`, sent with a
+            message and only once there are samples; 0 = never.
+        extra: called for each message; its items are added as more key/values (e.g. the world
+            node's object count).
+    """
+
     def __init__(self, stats: StageStats, period: float = 1.0, log_every: float = 10.0,
                  extra: Optional[Callable[[], Dict[str, object]]] = None):
         self.stats = stats
@@ -29,6 +40,9 @@ class StatsPublisher:
             else None
 
     def status(self) -> DiagnosticStatus:
+        """The status now: level OK, name and hardware_id the node name, and as string values per
+        stage ``<stage> median ms`` and ``<stage> p90 ms`` (3 decimals) and ``<stage> samples``,
+        then every counter, then the items of ``extra()``."""
         values = []
         for stage, s in self.stats.summary().items():
             values.append(KeyValue('%s median ms' % stage, '%.3f' % s['median_ms']))
@@ -59,5 +73,6 @@ class StatsPublisher:
             rospy.loginfo('%s timing: %s', self._name, self.stats.format())
 
     def shutdown(self) -> None:
+        """Stop the timer: no more messages or log lines."""
         if self._timer is not None:
             self._timer.shutdown()

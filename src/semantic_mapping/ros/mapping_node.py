@@ -65,12 +65,15 @@ class DuplicateGuard:
         self._last: Optional[Tuple[str, int, int]] = None
 
     def seen(self, frame_id: str, stamp) -> bool:
+        """Whether ``(frame_id, stamp)`` (a ``rospy.Time``, compared to the nanosecond) equals the
+        previous call's; this call's becomes the previous one either way."""
         key = (frame_id, int(stamp.secs), int(stamp.nsecs))
         dup = key == self._last
         self._last = key
         return dup
 
     def reset(self) -> None:
+        """Forget the previous frame, so that the next one is never a duplicate."""
         self._last = None
 
 
@@ -110,6 +113,8 @@ class ResettingTfListener:
             self.reset('ROS time jumped back %.3f s (bag loop?)' % back)
 
     def reset(self, why: str) -> None:
+        """Clear the buffer (static transforms kept) and the newest stamp per child frame, count it
+        in ``resets``, log a warning that gives ``why``, then call ``on_reset``."""
         with self._lock:
             self.buffer.clear()
             self._latest.clear()
@@ -120,6 +125,9 @@ class ResettingTfListener:
             self.on_reset()
 
     def _on_tf(self, msg: TFMessage) -> None:
+        """``/tf``: check for a ROS time jump, then put each transform into the buffer (authority:
+        the publisher's caller id); a stamp more than ``stamp_jump`` older than the newest of its
+        child frame resets the buffer first."""
         self.check_time()
         who = getattr(msg, '_connection_header', {}).get('callerid', 'default_authority')
         for t in msg.transforms:
@@ -141,6 +149,7 @@ class ResettingTfListener:
                 self.buffer.set_transform_static(t, who)
 
     def unregister(self) -> None:
+        """Unsubscribe from ``/tf`` and ``/tf_static``; the buffer keeps what it holds."""
         for s in self._subs:
             s.unregister()
 

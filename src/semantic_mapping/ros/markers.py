@@ -94,6 +94,9 @@ def deletion_markers(ids: Iterable[int], header: Header) -> List[Marker]:
 
 def marker_array(objects: Sequence[ObjectRecord], removed: Iterable[int], header: Header,
                  text_size: float = 0.1) -> MarkerArray:
+    """One MarkerArray for RViz: DELETE markers for the IDs in ``removed`` first, then the box and
+    label markers of ``objects`` (:func:`object_markers`; label height ``text_size`` metres), all
+    with ``header``."""
     return MarkerArray(markers=deletion_markers(removed, header)
                        + object_markers(objects, header, text_size))
 

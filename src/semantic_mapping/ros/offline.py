@@ -111,10 +111,16 @@ class StampPairer:
                                                                for k in self.others}
 
     def add(self, kind: str, msg) -> None:
+        """Buffer ``msg`` (any message with a Header) under ``kind``: ``'color'`` or one of
+        ``others`` (KeyError otherwise), at its header stamp in float seconds."""
         t = stamp_to_sec(msg.header.stamp)
         (self.color if kind == 'color' else self.queues[kind]).append((t, msg))
 
     def ready(self, final: bool = False) -> List[Tuple[object, Dict[str, object]]]:
+        """The colour frames that can be decided now, oldest first, each as (colour message, {kind:
+        the message nearest its stamp within ``slop``, or None}); ``final=True`` (the bag ended)
+        decides all that are left. A partner stays buffered for later colour frames until it is
+        older than their stamp - ``slop``; of two equally near, the earlier in bag order wins."""
         out = []
         while self.color:
             t, color = self.color[0]

@@ -180,6 +180,9 @@ class LatestWorker:
         return self._thread.is_alive()
 
     def _run(self) -> None:
+        """The thread: wait for an item, take it (freeing the slot for :meth:`put`) and hand it to
+        ``handle``; an exception goes to :meth:`_failed` and the loop goes on. Returns on
+        :meth:`stop`."""
         while True:
             with self._cv:
                 while self._pending is _EMPTY and not self._stopped:
@@ -194,6 +197,9 @@ class LatestWorker:
                 self._failed(item, exc)
 
     def _failed(self, item: Any, exc: Exception) -> None:
+        """Count ``failed`` and log one error line: the item (``describe``), the exception's type,
+        text and innermost ``file:line``, and the traceback. Throttled per exception type and place,
+        so that a different failure still shows."""
         self.stats.count(self.failed)
         where = traceback.extract_tb(exc.__traceback__)[-1]
         place = '%s:%d' % (os.path.basename(where.filename), where.lineno)

@@ -231,6 +231,12 @@ class WorldNode:
             return None, str(exc)
 
     def save(self, path: str = '') -> Tuple[bool, str]:
+        """Save the map to ``path`` (resolved by :meth:`resolve_map_path`; '' = ``~map_dir``),
+        atomically: a failed save leaves the previous map there intact.
+
+        Returns:
+            (True, ``'saved N objects to <path>'``) or (False, why not and what to do).
+        """
         full, why = self.resolve_map_path(path)
         if full is None:
             return False, why
@@ -253,6 +259,15 @@ class WorldNode:
         return SaveMapResponse(success=ok, message=message)
 
     def load(self, path: str = '', replace: bool = True) -> Tuple[bool, str]:
+        """Load the map at ``path`` (resolved by :meth:`resolve_map_path`; '' = ``~map_dir``): all
+        or nothing. ``replace``: True replaces the map (objects keep their IDs), False adds the
+        objects (a taken ID gets a new one). A map saved in another frame than ``~frame_id`` is
+        refused.
+
+        Returns:
+            (True, ``'loaded|added N objects from <path>'``) or (False, why not; the map is
+            unchanged).
+        """
         full, why = self.resolve_map_path(path)
         if full is None:
             return False, why
@@ -279,6 +294,8 @@ class WorldNode:
         return LoadMapResponse(success=ok, message=message, n_objects=len(self.model))
 
     def _load_at_start(self) -> None:
+        """Load the map in ``~map_dir`` if there is one. If it cannot be loaded the node starts
+        empty and neither autosave nor the save on shutdown overwrites that map."""
         if not self.map_dir:
             return
         # map_exists first finishes a save killed between its two renames (no map_dir then)
@@ -295,6 +312,8 @@ class WorldNode:
                          % (self.name, message))
 
     def _autosave(self) -> None:
+        """The autosave thread's call: save to ``~map_dir`` unless the map there could not be loaded
+        at start-up; a failure is logged at most once per 30 s per kind."""
         if self._map_dir_writable:
             ok, message = self.save('')
             if not ok:
@@ -303,6 +322,9 @@ class WorldNode:
 
     # --------------------------------------------------------------------------- publishing
     def _publish(self, event=None) -> None:
+        """The publish timer: for each output with a subscriber, the objects without clouds, the
+        markers (with DELETE markers for objects gone since the previous marker message) and the
+        confirmed objects' class-coloured cloud, all stamped now in ``~frame_id``."""
         want_objects = self.pub_objects.get_num_connections() > 0
         want_markers = self.pub_markers.get_num_connections() > 0
         want_cloud = self.pub_cloud.get_num_connections() > 0
@@ -330,6 +352,9 @@ class WorldNode:
 
     # ----------------------------------------------------------------------------- shutdown
     def shutdown(self) -> None:
+        """Once: stop the worker (a frame being merged finishes first), the clean-up and autosave
+        threads, the publish timer and diagnostics; then, with ``~save_on_shutdown`` and a
+        ``~map_dir``, save the map there unless the map there could not be loaded at start-up."""
         if not self._running:
             return
         self._running = False

@@ -54,6 +54,11 @@ class GroundTruthAccumulator:
         self.frames = 0
 
     def add(self, exact: RenderResult, T_world_camera: np.ndarray) -> None:
+        """Add the visible points of one exact render: every ``stride``-th pixel with depth > 0,
+        back-projected and moved into the world by ``T_world_camera`` (4, 4) float64 (the true
+        optical-frame pose, metres). One point per ``voxel`` cell: the first seen keeps the cell,
+        with its colour and instance value (cells are packed 21 bits per axis, so points must lie
+        within 2**20 voxels of the origin: about 10 km at 1 cm)."""
         pts, flat = backproject(exact.depth, self.intr, self.stride)
         world = pts @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
         cells = np.floor(world / self.voxel).astype(np.int64) + (1 << 20)
@@ -83,6 +88,7 @@ class GroundTruthAccumulator:
 
     @property
     def colours(self) -> np.ndarray:
+        """(N, 3) uint8 RGB of each point (the render's shaded colour, noise-free)."""
         return self._rgb
 
     def object_points(self) -> Dict[int, np.ndarray]:

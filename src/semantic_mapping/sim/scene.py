@@ -70,9 +70,11 @@ class Scene:
     path_axes: Tuple[float, float]
 
     def by_index(self) -> Dict[int, SceneObject]:
+        """Instance index -> its object."""
         return {o.index: o for o in self.objects}
 
     def classes(self) -> List[str]:
+        """The class names present, sorted, each once."""
         return sorted({o.label for o in self.objects})
 
 

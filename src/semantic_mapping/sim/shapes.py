@@ -30,6 +30,8 @@ class Mesh:
 
     @staticmethod
     def concat(parts: Sequence['Mesh']) -> 'Mesh':
+        """One mesh of all ``parts`` (at least one), triangle indices shifted to the joined
+        vertices; vertices float64, triangles int32, colours float32."""
         verts, tris, cols, n = [], [], [], 0
         for p in parts:
             verts.append(p.vertices)
@@ -41,6 +43,7 @@ class Mesh:
                     np.concatenate(cols).astype(np.float32))
 
     def transformed(self, T: np.ndarray) -> 'Mesh':
+        """A copy with the vertices moved by ``T`` (4, 4) float64 (rigid, metres)."""
         v = self.vertices @ T[:3, :3].T + T[:3, 3]
         return Mesh(v, self.triangles.copy(), self.colours.copy())
 
@@ -124,6 +127,8 @@ def _legs(w: float, d: float, h: float, t: float, colour) -> List[Mesh]:
 
 
 def chair(rng):
+    """Chair, nominal sizes: four legs, a seat 0.46 x 0.46 m at 0.46 m and a 0.45 m backrest on the
+    -x side."""
     w, d, h = _jit(rng, 0.46), _jit(rng, 0.46), _jit(rng, 0.46, 0.05)
     back = _jit(rng, 0.45)
     seat_c, leg_c = _colour(rng, (0.55, 0.25, 0.12)), _colour(rng, (0.2, 0.2, 0.22))
@@ -134,6 +139,8 @@ def chair(rng):
 
 
 def couch(rng):
+    """Couch, nominal sizes: a 0.88 m deep (x), 1.9 m wide (y) block 0.42 m high, a backrest on the
+    -x side (top 0.87 m) and an armrest at each end."""
     w, d = _jit(rng, 1.9), _jit(rng, 0.88, 0.05)
     c = _colour(rng, (0.25, 0.35, 0.55))
     arm = 0.18
@@ -145,6 +152,8 @@ def couch(rng):
 
 
 def dining_table(rng, size: Tuple[float, float] = (1.4, 0.8)):
+    """Table, nominal sizes: four legs and a 0.04 m thick top whose surface is at 0.75 m; ``size``
+    (x, y) metres."""
     w, d, h = _jit(rng, size[0], 0.05), _jit(rng, size[1], 0.05), _jit(rng, 0.75, 0.03)
     top_c, leg_c = _colour(rng, (0.72, 0.58, 0.4)), _colour(rng, (0.3, 0.22, 0.15))
     parts = _legs(w - 0.08, d - 0.08, h - 0.04, 0.06, leg_c)
@@ -153,6 +162,8 @@ def dining_table(rng, size: Tuple[float, float] = (1.4, 0.8)):
 
 
 def tv(rng):
+    """TV, nominal sizes: a screen 1.0 m wide (y) and 0.58 x as high, facing +x, on a pole and base
+    plate; its bottom edge at 0.78 m."""
     w = _jit(rng, 1.0)
     hs = w * 0.58
     frame_c = _colour(rng, (0.08, 0.08, 0.09), 0.03)
@@ -164,6 +175,8 @@ def tv(rng):
 
 
 def laptop(rng):
+    """Open laptop, nominal sizes: a 0.24 (x) x 0.34 (y) x 0.02 m base, the screen hinged at the -x
+    edge and tilted back 15 degrees."""
     w, d = _jit(rng, 0.34), _jit(rng, 0.24)
     c = _colour(rng, (0.65, 0.66, 0.7))
     screen = box((0.012, w, d), (0, 0, d / 2), _colour(rng, (0.1, 0.1, 0.12), 0.03))
@@ -175,12 +188,14 @@ def laptop(rng):
 
 
 def keyboard(rng):
+    """Keyboard, nominal sizes: a 0.14 (x) x 0.44 (y) m plate 0.025 m thick, a key layer on top."""
     w, d = _jit(rng, 0.44, 0.05), _jit(rng, 0.14, 0.05)
     return Mesh.concat([box((d, w, 0.025), (0, 0, 0.0125), _colour(rng, (0.12, 0.12, 0.13), 0.04)),
                         box((d - 0.02, w - 0.02, 0.006), (0, 0, 0.028), _colour(rng, (0.3, 0.3, 0.32)))])
 
 
 def cup(rng):
+    """Cup, nominal sizes: tapered, radius 0.042 m at the rim, 0.1 m high, handle on the +x side."""
     r, h = _jit(rng, 0.042), _jit(rng, 0.1)
     c = _colour(rng, (0.85, 0.85, 0.8), 0.15)
     return Mesh.concat([cylinder(r * 0.85, h, (0, 0, 0), c, 16, top_radius=r),
@@ -190,6 +205,7 @@ def cup(rng):
 
 
 def bottle(rng):
+    """Bottle, nominal sizes: radius 0.036 m, 0.2 m high: body, tapering shoulder, light cap."""
     r, h = _jit(rng, 0.036), _jit(rng, 0.2)
     c = _colour(rng, (0.2, 0.55, 0.3), 0.15)
     return Mesh.concat([cylinder(r, h * 0.65, (0, 0, 0), c, 16),
@@ -198,12 +214,15 @@ def bottle(rng):
 
 
 def book(rng):
+    """Book lying flat, nominal sizes: 0.17 (x) x 0.24 (y) x 0.035 m: cover and pages."""
     w, d, t = _jit(rng, 0.24), _jit(rng, 0.17), _jit(rng, 0.035, 0.4)
     return Mesh.concat([box((d, w, t), (0, 0, t / 2), _colour(rng, (0.6, 0.15, 0.15), 0.3)),
                         box((d - 0.01, w + 0.002, t - 0.008), (0.006, 0, t / 2), (0.95, 0.93, 0.85))])
 
 
 def potted_plant(rng):
+    """Potted plant, nominal sizes: a tapered pot (radius 0.17 m at the rim, 0.32 m high) with
+    foliage of four spheres."""
     r, h = _jit(rng, 0.17), _jit(rng, 0.32)
     pot = cylinder(r * 0.75, h, (0, 0, 0), _colour(rng, (0.65, 0.35, 0.2)), 16, top_radius=r)
     green = _colour(rng, (0.2, 0.5, 0.18))
@@ -216,6 +235,7 @@ def potted_plant(rng):
 
 
 def bench(rng):
+    """Bench, nominal sizes: a seat 1.4 m long (y) and 0.4 m deep (x) at 0.45 m on two slab legs."""
     w, d, h = _jit(rng, 1.4), _jit(rng, 0.4, 0.05), _jit(rng, 0.45, 0.05)
     c, leg_c = _colour(rng, (0.5, 0.4, 0.3)), _colour(rng, (0.15, 0.15, 0.15))
     parts = [box((0.06, d, h - 0.04), (sx * (w / 2 - 0.1), 0, (h - 0.04) / 2), leg_c) for sx in (-1, 1)]
@@ -227,6 +247,8 @@ def bench(rng):
 
 
 def bed(rng):
+    """Bed, nominal sizes: a 2.0 m long (x), 1.4 m wide (y) frame with a mattress (top at 0.5 m), a
+    0.9 m headboard at the -x end and a pillow."""
     w, l = _jit(rng, 1.4, 0.05), _jit(rng, 2.0, 0.03)
     frame_c = _colour(rng, (0.45, 0.3, 0.2))
     parts = [box((l, w, 0.3), (0, 0, 0.15), frame_c),

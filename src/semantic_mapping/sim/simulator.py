@@ -63,6 +63,7 @@ class SimConfig:
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
+        """The colour (= aligned depth) intrinsics of ``fx, fy, cx, cy, width, height`` (pixels)."""
         return CameraIntrinsics(self.fx, self.fy, self.cx, self.cy, self.width, self.height)
 
 
@@ -92,6 +93,19 @@ class SimFrame:
 
 
 class Simulator:
+    """Renders a scene along the robot trajectory; ``frame(i)`` depends only on the config and
+    ``i``, so frames can be rendered in any order.
+
+    Attributes:
+        cfg: the :class:`SimConfig`.
+        scene: the given scene, else the built-in ``cfg.scene`` built from ``cfg.seed``.
+        noise: the noise parameters of ``cfg.noise`` with ``cfg.noise_overrides``.
+        trajectory: the base's ellipse (the scene's ``path_axes``) and head motion; the drift
+            direction is drawn from ``cfg.seed``.
+        intrinsics: ``cfg.intrinsics``.
+        renderer: the ray caster of ``scene`` (``cfg.threads`` threads).
+    """
+
     def __init__(self, cfg: SimConfig, scene: Optional[Scene] = None):
         self.cfg = cfg
         self.scene = scene if scene is not None else build_scene(cfg.scene, cfg.seed)
@@ -123,4 +137,5 @@ class Simulator:
                         T_base_link=tr.T_base_link(t), T_link_optical=tr.T_link_optical())
 
     def n_frames(self, seconds: float) -> int:
+        """Frames in ``seconds`` at ``cfg.rate`` Hz, rounded to the nearest."""
         return int(round(seconds * self.cfg.rate))

@@ -20,11 +20,13 @@ R_LINK_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
 def rot_z(a: float) -> np.ndarray:
+    """(3, 3) float64 rotation by ``a`` radians about z."""
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def rot_y(a: float) -> np.ndarray:
+    """(3, 3) float64 rotation by ``a`` radians about y."""
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
@@ -93,6 +95,8 @@ class Trajectory:
 
     @staticmethod
     def T_link_optical() -> np.ndarray:
+        """(4, 4) float64 pose of the optical frame in camera_link: :data:`R_LINK_OPTICAL`, no
+        translation (fixed)."""
         return make_transform(R_LINK_OPTICAL, (0.0, 0.0, 0.0))
 
     def T_map_camera(self, t: float) -> np.ndarray:
