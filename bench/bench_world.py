@@ -48,8 +48,10 @@ PER_FRAME = (1, 2, 5, 10)
 FRAMES = 20             # timed frames per measurement
 
 
-def view(center, size, sides, rng):
-    """Points on the box faces whose outward normal is in ``sides`` (e.g. [(0, +1), (2, +1)])."""
+def face_points(center, size, sides, rng):
+    """(N, 3) float32 points, metres, on the faces of the box whose outward normal is in
+    ``sides`` (e.g. [(0, +1), (2, +1)]: +x and +z), ``STEP`` apart with 4 mm noise; the points
+    where faces meet are kept twice, as a scan sees them."""
     return testing.box_surface(center, size, STEP, sides=sides, noise=0.004, rng=rng,
                                unique=False)
 
@@ -60,7 +62,7 @@ def observation(i, rng, sides):
     size = SIZES[label]
     gx, gy = i % COLUMNS, i // COLUMNS
     center = np.array([gx * SPACING, gy * SPACING, size[2] / 2])
-    pts = view(center, size, sides, rng)
+    pts = face_points(center, size, sides, rng)
     # the box the mapping node would send (used on insert; merges recompute it): the synthetic
     # box itself, so building 5000 objects does not spend minutes on minimal boxes
     return ObjectRecord(label=label, class_id=LABELS.index(label), score=float(rng.uniform(0.5, 1)),
@@ -73,8 +75,11 @@ FRONT = [(0, -1), (2, 1), (1, -1)]      # a view from -x, -y, above
 BACK = [(0, 1), (2, 1), (1, -1)]        # another side: shares the top and -y faces
 
 
-def measure2(fn, repeat, warmup=0, setup=None):
-    """Like bench.common.measure, but returns (wall, cpu) seconds per call."""
+def measure_wall_cpu(fn, repeat, warmup=0, setup=None):
+    """Call ``fn`` as :func:`bench.common.measure` does (``warmup`` untimed calls first,
+    ``setup`` untimed before every call); returns (wall, cpu): two (repeat,) float64 arrays of
+    seconds per call, wall from ``time.perf_counter``, CPU from ``time.process_time`` (every
+    thread of the process)."""
     cpu = []
 
     def wrapped():
@@ -85,13 +90,15 @@ def measure2(fn, repeat, warmup=0, setup=None):
     return wall, np.asarray(cpu[warmup:])
 
 
-def add(records, name, wall, cpu, scale=1.0, **params):
-    """A wall-time and a CPU-time record (ms, divided by ``scale``)."""
+def add_time_records(records, name, wall, cpu, scale=1.0, **params):
+    """Append two records to ``records``: ``name`` from the ``wall`` seconds and
+    ``name + ' (CPU time)'`` from the ``cpu`` seconds, both in ms divided by ``scale`` (e.g. the
+    objects per frame, for a per-object figure), with ``params``."""
     records.append(record(name, 'ms', wall * 1e3 / scale, **params))
     records.append(record(name + ' (CPU time)', 'ms', cpu * 1e3 / scale, **params))
 
 
-def build(n, rng, merge_mode='incremental'):
+def build_map(n, rng, merge_mode='incremental'):
     """A map of ``n`` objects, each seen once from FRONT (FRAME per frame)."""
     world = WorldModel(WorldConfig(merge_mode=merge_mode))
     for start in range(0, n, FRAME):
@@ -100,15 +107,19 @@ def build(n, rng, merge_mode='incremental'):
     return world
 
 
-class Frames:
-    """Frames of ``k`` observations each, replayed in turn (each at a new stamp)."""
+class FrameReplay:
+    """Feeds ``frames`` (lists of observations) to ``world.update`` one per call, in turn and
+    round again, the i-th call at stamp ``stamp0 + i``; ``expect`` ('merged' or 'inserted') is
+    what every observation must do (asserted). Inserted IDs are kept for
+    :meth:`remove_inserted`."""
 
     def __init__(self, world, frames, expect, stamp0):
         self.world, self.frames, self.expect = world, frames, expect
         self.i, self.stamp0 = 0, stamp0
         self.inserted = []
 
-    def run(self):
+    def update_next(self):
+        """Update the world with the next frame (the timed call)."""
         frame = self.frames[self.i % len(self.frames)]
         r = self.world.update(frame, stamp=self.stamp0 + self.i)
         self.i += 1
@@ -118,7 +129,8 @@ class Frames:
             assert len(r.inserted) == len(frame), r
             self.inserted.extend(r.inserted)
 
-    def undo(self):
+    def remove_inserted(self):
+        """Remove the objects inserted so far, so that the map keeps its size (untimed)."""
         self.world.remove(self.inserted)
         self.inserted.clear()
 
@@ -145,20 +157,22 @@ def bench_updates(records, rng):
     worlds = {}
     for n in STORED:
         t0 = time.perf_counter()
-        world = build(n, rng)
+        world = build_map(n, rng)
         print('built %d objects in %.1f s' % (n, time.perf_counter() - t0), flush=True)
         for kind, sides in (('same side', FRONT), ('new side', BACK)):
-            f = Frames(world, merge_frames(n, FRAME, rng, sides, FRAMES), 'merged', 1e4)
-            wall, cpu = measure2(f.run, repeat=FRAMES)
-            add(records, 'update per frame, merge %s, %d stored' % (kind, n), wall, cpu,
-                stored=n, frame_objects=FRAME, path='merge ' + kind)
-            add(records, 'update per object, merge %s, %d stored' % (kind, n), wall, cpu,
-                scale=FRAME, stored=n, frame_objects=FRAME, path='merge ' + kind)
-        f = Frames(world, insert_frames(n, FRAME, rng, FRAMES), 'inserted', 2e4)
-        wall, cpu = measure2(f.run, repeat=FRAMES, warmup=2, setup=f.undo)
-        f.undo()
-        add(records, 'update per object, insert, %d stored' % n, wall, cpu, scale=FRAME,
-            stored=n, frame_objects=FRAME, path='insert')
+            f = FrameReplay(world, merge_frames(n, FRAME, rng, sides, FRAMES), 'merged', 1e4)
+            wall, cpu = measure_wall_cpu(f.update_next, repeat=FRAMES)
+            add_time_records(records, 'update per frame, merge %s, %d stored' % (kind, n),
+                             wall, cpu, stored=n, frame_objects=FRAME, path='merge ' + kind)
+            add_time_records(records, 'update per object, merge %s, %d stored' % (kind, n),
+                             wall, cpu, scale=FRAME, stored=n, frame_objects=FRAME,
+                             path='merge ' + kind)
+        f = FrameReplay(world, insert_frames(n, FRAME, rng, FRAMES), 'inserted', 2e4)
+        wall, cpu = measure_wall_cpu(f.update_next, repeat=FRAMES, warmup=2,
+                                     setup=f.remove_inserted)
+        f.remove_inserted()
+        add_time_records(records, 'update per object, insert, %d stored' % n, wall, cpu,
+                         scale=FRAME, stored=n, frame_objects=FRAME, path='insert')
         records.append(record('world arrays per object, %d stored' % n, 'kB',
                               [world.memory_bytes() / max(len(world), 1) / 1024], stored=n))
         worlds[n] = world
@@ -184,26 +198,26 @@ def bench_per_frame(records, world, rng):
             else:
                 frames = [[observation(start + len(LABELS) * (k * j + m), rng, FRONT)
                            for m in range(k)] for j in range(FRAMES + 2)]
-            runs[k] = Frames(world, frames, path, 3e4 if path == 'merged' else 4e4)
+            runs[k] = FrameReplay(world, frames, path, 3e4 if path == 'merged' else 4e4)
         wall = {k: [] for k in PER_FRAME}
         cpu = {k: [] for k in PER_FRAME}
         for rnd in range(FRAMES + (2 if path == 'inserted' else 0)):
             for k in PER_FRAME:
                 f = runs[k]
                 t0, c0 = time.perf_counter(), time.process_time()
-                f.run()
+                f.update_next()
                 c1, t1 = time.process_time(), time.perf_counter()
                 if path == 'inserted':
-                    f.undo()
+                    f.remove_inserted()
                     if rnd < 2:
                         continue          # warm-up rounds
                 wall[k].append(t1 - t0)
                 cpu[k].append(c1 - c0)
         base = (np.median(wall[1]), np.median(cpu[1]))
         for k in PER_FRAME:
-            add(records, 'update per frame, %s, %d objects per frame, %d stored' % (kind, k, n),
-                np.asarray(wall[k]), np.asarray(cpu[k]), stored_objects=n, objects_per_frame=k,
-                path=kind)
+            add_time_records(records, 'update per frame, %s, %d objects per frame, %d stored'
+                             % (kind, k, n), np.asarray(wall[k]), np.asarray(cpu[k]),
+                             stored_objects=n, objects_per_frame=k, path=kind)
             if k > 1:
                 records.append(record(
                     'world frame cost ratio, %s, %d vs 1 objects per frame (< 1 = sub-linear)'
@@ -214,13 +228,13 @@ def bench_per_frame(records, world, rng):
 
 def bench_full_merge(records, rng):
     """The thesis' merge (re-clean the whole concatenated cloud) for comparison."""
-    world = build(1000, rng, merge_mode='full')
+    world = build_map(1000, rng, merge_mode='full')
     for kind, sides in (('same side', FRONT), ('new side', BACK)):
-        f = Frames(world, merge_frames(1000, FRAME, rng, sides, 10), 'merged', 3e4)
-        wall, cpu = measure2(f.run, repeat=10)
-        add(records, 'update per object, merge %s, 1000 stored, merge_mode full' % kind,
-            wall, cpu, scale=FRAME, stored_objects=1000, frame_objects=FRAME,
-            path='merge ' + kind, merge_mode='full')
+        f = FrameReplay(world, merge_frames(1000, FRAME, rng, sides, 10), 'merged', 3e4)
+        wall, cpu = measure_wall_cpu(f.update_next, repeat=10)
+        add_time_records(records, 'update per object, merge %s, 1000 stored, merge_mode full'
+                         % kind, wall, cpu, scale=FRAME, stored_objects=1000,
+                         frame_objects=FRAME, path='merge ' + kind, merge_mode='full')
 
 
 def bench_reads(records, worlds, rng):
@@ -234,7 +248,8 @@ def bench_reads(records, worlds, rng):
         print('(ROS messages not importable: run through scripts/rosenv.sh for the message '
               'path timings)')
 
-    def serialized(resp):
+    def serialized_size(resp):
+        """Size in bytes of ``resp`` serialized (the payload the service sends)."""
         buf = io.BytesIO()
         resp.serialize(buf)
         return buf.tell()
@@ -245,43 +260,43 @@ def bench_reads(records, worlds, rng):
         rows = (n + COLUMNS - 1) // COLUMNS
         centers = np.column_stack([rng.uniform(0, COLUMNS * SPACING, 200),
                                    rng.uniform(0, rows * SPACING, 200), np.zeros(200)])
-        ci = iter(range(10 ** 9))
+        calls = iter(range(10 ** 9))     # each call queries the next centre, round the 200
         found = [len(world.query(c, 2.0)) for c in centers[:20]]
-        wall, cpu = measure2(lambda: world.query(centers[next(ci) % 200], 2.0), repeat=200,
-                             warmup=10)
-        add(records, 'query radius 2 m, core, %d stored' % n, wall, cpu, stored=n,
-            mean_found=float(np.mean(found)))
-        wall, cpu = measure2(world.get_all, repeat=10 if n <= 1000 else 5, warmup=1)
-        add(records, 'get_all, core, %d stored' % n, wall, cpu, stored=n)
+        wall, cpu = measure_wall_cpu(lambda: world.query(centers[next(calls) % 200], 2.0),
+                                     repeat=200, warmup=10)
+        add_time_records(records, 'query radius 2 m, core, %d stored' % n, wall, cpu, stored=n,
+                         mean_found=float(np.mean(found)))
+        wall, cpu = measure_wall_cpu(world.get_all, repeat=10 if n <= 1000 else 5, warmup=1)
+        add_time_records(records, 'get_all, core, %d stored' % n, wall, cpu, stored=n)
         if object_to_msg is None:
             continue
         for clouds in (False, True):
             tag = 'with clouds' if clouds else 'no clouds'
 
             def query_srv():
-                objs = world.query(centers[next(ci) % 200], 2.0)
-                return serialized(QueryObjectsResponse(
+                objs = world.query(centers[next(calls) % 200], 2.0)
+                return serialized_size(QueryObjectsResponse(
                     objects=[object_to_msg(o, clouds) for o in objs], success=True, message=''))
-            wall, cpu = measure2(query_srv, repeat=100, warmup=5)
-            add(records, 'query radius 2 m + response message, %s, %d stored' % (tag, n), wall,
-                cpu, stored=n, include_clouds=clouds)
+            wall, cpu = measure_wall_cpu(query_srv, repeat=100, warmup=5)
+            add_time_records(records, 'query radius 2 m + response message, %s, %d stored'
+                             % (tag, n), wall, cpu, stored=n, include_clouds=clouds)
             if clouds and n > 1000:
                 continue          # ~120 MB per response; the 1000-object figure scales
 
             def get_all_srv():
-                return serialized(GetAllObjectsResponse(
+                return serialized_size(GetAllObjectsResponse(
                     objects=[object_to_msg(o, clouds) for o in world.get_all()]))
             size = get_all_srv()
-            wall, cpu = measure2(get_all_srv, repeat=3 if clouds else 5, warmup=1)
-            add(records, 'get_all + response message, %s, %d stored' % (tag, n), wall, cpu,
-                stored=n, include_clouds=clouds, response_MB=size / 1e6)
+            wall, cpu = measure_wall_cpu(get_all_srv, repeat=3 if clouds else 5, warmup=1)
+            add_time_records(records, 'get_all + response message, %s, %d stored' % (tag, n),
+                             wall, cpu, stored=n, include_clouds=clouds, response_MB=size / 1e6)
 
 
 def bench_memory(records, rng):
     """Everything a stored object holds (Python objects included), traced while building."""
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
-    world = build(1000, np.random.default_rng(1))
+    world = build_map(1000, np.random.default_rng(1))
     for k in range(20):   # and merged views, so some clouds are full objects
         world.update([observation(int(i), rng, BACK) for i in range(5 * k, 5 * k + 5)],
                      stamp=1e4 + k)
