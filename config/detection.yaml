@@ -16,10 +16,10 @@ min_mask_pixels: 1            # drop instances whose mask has fewer pixels
 sync_slop: 0.05               # s, ApproximateTimeSynchronizer slop
 sync_queue_size: 10           # messages per topic kept by the synchronizer
 log_every: 300                # frames between timing log lines, 0 = never
-tracker:                      # ByteTrack (defaults of the paper's reference code)
+tracker:                      # ByteTrack (defaults of the paper's reference code but new_track_thresh)
   track_high_thresh: 0.5      # high-score detections (first association)
   track_low_thresh: 0.1       # below: dropped; between low and high: second association
-  new_track_thresh: 0.6       # an unmatched high detection starts a track above this
+  new_track_thresh: 0.5       # an unmatched high detection scoring at least this starts a track (published from its 2nd frame)
   match_thresh: 0.8           # first association: max IoU distance (1 - IoU)
   second_match_thresh: 0.5    # second association (low detections): max IoU distance
   unconfirmed_match_thresh: 0.7   # unconfirmed tracks: max IoU distance

@@ -103,14 +103,65 @@ def test_lost_track_refound_within_buffer_and_dropped_after():
     assert new[0].track_id != first and new[0].track_id > first
 
 
-def test_new_track_needs_a_high_score_detection():
+@pytest.mark.parametrize('score', [0.5, 0.52, 0.59])
+def test_confident_static_detection_published_with_a_stable_id_from_its_second_frame(score):
     tr = ByteTracker(TrackerConfig())
-    for _ in range(5):  # above high (0.5) but below new_track_thresh (0.6); and a low one
-        assert tr.update([inst(0, 0, 40, 40, 0.55), inst(200, 0, 40, 40, 0.3)]) == []
+    tr.update([inst(300, 200, 40, 40, 0.9)])          # the tracker's first frame is past
+    tr.update([inst(300, 200, 40, 40, 0.9)])
+    ids = []
+    for k in range(10):
+        out = [o for o in tr.update([inst(300, 200, 40, 40, 0.9),
+                                     inst(20, 30, 60, 90, score, class_id=56, tag=3)])
+               if o.class_id == 56]
+        if k == 0:
+            assert out == [], 'a new track is unconfirmed on its first frame: not published'
+            continue
+        assert len(out) == 1, 'frame %d: a detection scored %g must be published' % (k + 1, score)
+        assert out[0].score == score and out[0].box == (20, 30, 60, 90) and tag_of(out[0]) == 3
+        ids.append(out[0].track_id)
+    assert len(set(ids)) == 1 and ids[0] >= 1
+
+
+def test_confident_detection_on_the_trackers_first_frame_is_published_at_once():
+    tr = ByteTracker(TrackerConfig())
+    outs = [tr.update([inst(20, 30, 60, 90, 0.52)]) for _ in range(4)]
+    assert [len(o) for o in outs] == [1, 1, 1, 1]
+    assert len({o[0].track_id for o in outs}) == 1
+
+
+def test_detection_between_low_and_high_never_starts_a_track():
+    tr = ByteTracker(TrackerConfig())
+    for _ in range(10):  # 0.45: a "low" detection (0.1 < 0.45 < 0.5), alone and beside a high one
+        assert tr.update([inst(0, 0, 40, 40, 0.45), inst(200, 0, 40, 40, 0.3)]) == []
     assert tr.tracks == []
-    tr.update([inst(0, 0, 40, 40, 0.7)])  # starts an unconfirmed track (not on frame 1)
+    tr.update([inst(0, 0, 40, 40, 0.7)])  # a high one starts an unconfirmed track (not frame 1)
     out = tr.update([inst(0, 0, 40, 40, 0.7)])
     assert len(out) == 1 and out[0].track_id == 1
+
+
+def test_one_frame_confident_false_positive_is_never_published():
+    tr = ByteTracker(TrackerConfig())
+    tr.update([])
+    assert tr.update([inst(0, 0, 40, 40, 0.55)]) == []   # unconfirmed
+    assert tr.update([]) == []                           # not seen again: removed
+    assert tr.tracks == []
+
+
+def test_start_threshold_changed_from_0_6_to_0_5_as_intended():
+    def run(cfg, score):
+        tr = ByteTracker(cfg)
+        tr.update([])
+        return [tr.update([inst(50, 50, 40, 80, score)]) for _ in range(6)]
+    old = TrackerConfig(new_track_thresh=0.6)   # the earlier default
+    assert TrackerConfig().new_track_thresh == 0.5
+    # 0.55: never published before, published from its second frame now
+    assert all(o == [] for o in run(old, 0.55))
+    assert [len(o) for o in run(TrackerConfig(), 0.55)] == [0, 1, 1, 1, 1, 1]
+    # 0.7: the same as before (ID and frames)
+    before, now = run(old, 0.7), run(TrackerConfig(), 0.7)
+    assert [[(i.track_id, i.score) for i in o] for o in before] == \
+        [[(i.track_id, i.score) for i in o] for o in now]
+    assert [len(o) for o in now] == [0, 1, 1, 1, 1, 1]
 
 
 def test_unconfirmed_track_removed_when_not_seen_again():

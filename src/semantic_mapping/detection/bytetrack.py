@@ -14,13 +14,27 @@ Per frame:
    ``second_match_thresh``. Tracks still unmatched become lost.
 5. Unconfirmed tracks (started last frame) vs the remaining high detections
    (``unconfirmed_match_thresh``); an unmatched unconfirmed track is removed.
-6. Remaining high detections scoring at least ``new_track_thresh`` start new tracks
-   (confirmed at once only on the first frame).
+6. Remaining high detections scoring at least ``new_track_thresh`` start new tracks. A new
+   track is unconfirmed (only on the tracker's very first frame is it confirmed at once:
+   nothing could have confirmed it earlier).
 7. Lost tracks older than ``track_buffer * frame_rate / 30`` frames are removed.
 
 The output is one instance per confirmed track matched in this frame: the matched detection
 itself (its own mask, class and score) with the track's ID set. IDs are unique for the
 tracker's life (a per-tracker counter, never reused).
+
+When a detection is published: with ``new_track_thresh`` = ``track_high_thresh`` (0.5, the
+default) every detection scored >= 0.5 that no track takes starts one. On that first frame it
+is not published at all (neither with an ID nor with track_id -1); from the next frame on, when
+a high detection of its class matches the track (step 5: 1 - IoU x score <=
+``unconfirmed_match_thresh``, i.e. IoU >= 0.6 at score 0.5, any static box), it is published
+with the track's ID, the same ID in every later frame it is matched. Why not publish the first
+frame with -1: the mapping and world stages key an object's continuity on ``track_id``; a -1
+observation would enter the world untracked (matched by geometry only) one frame before the
+same object arrives with its ID, and it would let through the one-frame false positives the
+unconfirmed stage exists to hold back. The cost is one frame (33 ms at 30 Hz) per new track.
+A detection between ``track_low_thresh`` and ``track_high_thresh`` never starts a track; it can
+only keep an existing confirmed one (step 4).
 """
 
 from __future__ import annotations

@@ -8,13 +8,21 @@ from typing import List
 
 @dataclasses.dataclass
 class TrackerConfig:
-    """ByteTrack thresholds (defaults from the ByteTrack paper and its reference code).
+    """ByteTrack thresholds (defaults from the ByteTrack paper and its reference code, except
+    ``new_track_thresh``).
 
     Attributes:
         track_high_thresh: detections scoring at least this are "high" (first association).
         track_low_thresh: detections below this are discarded; between low and high they are
             "low" (second association only).
-        new_track_thresh: an unmatched high detection starts a track only above this.
+        new_track_thresh: an unmatched high detection scoring at least this starts a track
+            (unconfirmed: published from the next frame that matches it; see
+            :mod:`~semantic_mapping.detection.bytetrack`). 0.5 = ``track_high_thresh``: every
+            detection the tracker calls confident can start a track, so a chair the model
+            scores 0.50-0.59 in every frame reaches the map. The reference code's 0.6
+            (high + 0.1) kept such objects out for good; the unconfirmed stage already keeps
+            out one-frame false positives. Values below ``track_high_thresh`` act as it
+            (only high detections start tracks).
         match_thresh: first association: maximum IoU distance (1 - IoU) for a match.
         second_match_thresh: second association (low detections): maximum IoU distance.
         unconfirmed_match_thresh: unconfirmed tracks vs remaining high detections.
@@ -27,7 +35,7 @@ class TrackerConfig:
 
     track_high_thresh: float = 0.5
     track_low_thresh: float = 0.1
-    new_track_thresh: float = 0.6
+    new_track_thresh: float = 0.5
     match_thresh: float = 0.8
     second_match_thresh: float = 0.5
     unconfirmed_match_thresh: float = 0.7
