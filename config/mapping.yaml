@@ -6,6 +6,7 @@ tf_cache_time: 10.0       # seconds of tf history kept; older frames are dropped
 depth_scale: 0.001        # metres per 16UC1 unit (millimetres); 32FC1 is metres already
 min_depth: 0.1            # valid depth range; 0, NaN, inf and depth outside it make no point
 max_depth: 6.0
+undistort: true           # back-project through camera_info's lens distortion D (plumb_bob, rational_polynomial, equidistant); false = K only
 erosion_kernel: 5         # square kernel side (pixels) eroding each mask against depth bleeding; 0/1 = off
 erosion_iterations: 1     # 0 = off
 pixel_stride: 2           # back-project every n-th pixel per direction (1 = all; 2 quarters the work)

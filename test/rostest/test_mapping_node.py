@@ -12,10 +12,11 @@ import rospy
 import rostest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TransformStamped
-from rosgraph_msgs.msg import Clock
+from rosgraph_msgs.msg import Clock, Log
 from tf2_msgs.msg import TFMessage
 
 from semantic_mapping.geometry import CameraIntrinsics, make_transform
+from semantic_mapping.mapping.camera_model import undistort_pixels
 from semantic_mapping.msg import DetectionArray, ObjectArray
 from semantic_mapping.ros.conversions import cloud_to_points, frame_to_msg, matrix_to_transform
 from semantic_mapping.types import DetectionFrame, Instance
@@ -291,6 +292,48 @@ class MappingTest(unittest.TestCase):
         out = self.send(good)
         self.assertIsNotNone(out, 'the node stopped mapping after malformed input')
         self.check_world_points(out.objects[0], 200, 150, 80, 80)
+
+    def test_2_8_lens_distortion_used_logged_and_unsupported_model_refused(self):
+        logs = []
+        sub = rospy.Subscriber('/rosout', Log, lambda m: logs.append(m) if m.name == '/mapping'
+                               and 'camera model' in m.msg else None)
+        try:
+            lens = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480, 'plumb_bob',
+                                    (-0.25, 0.07, 0.0, 0.0, 0.0))
+            x, y, w, h = 0, 0, 60, 50          # the image corner, where the lens moves pixels
+            out = self.send(frame(self.t0 + 1.0, [box(x, y, w, h, 'cup', 1)], intr=lens))
+            self.assertIsNotNone(out, 'no ObjectArray for a camera with plumb_bob distortion')
+            pts = cloud_to_points(out.objects[0].cloud)
+            np.testing.assert_allclose(pts[:, 0], 2.5, atol=0.01)   # the plane 2 m ahead
+            # inside the frustum of the box's undistorted corner rays (map y = -X, z = 1.2 - Y)
+            rays = undistort_pixels(np.array([x, x + w - 1.0]), np.array([y, y + h - 1.0]), lens)
+            X, Y = rays[:, 0] * 2.0, rays[:, 1] * 2.0
+            self.assertTrue(np.all((pts[:, 1] >= -X[1] - 0.02) & (pts[:, 1] <= -X[0] + 0.02)))
+            self.assertTrue(np.all((pts[:, 2] >= 1.2 - Y[1] - 0.02)
+                                   & (pts[:, 2] <= 1.2 - Y[0] + 0.02)))
+            # barrel distortion: the corner pixel's true ray lies further out than K alone says
+            self.assertGreater(pts[:, 1].max(), -(x - 319.5) * 2.0 / 525.0 + 0.05,
+                               'the points lie where K alone would put them')
+            odd = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480, 'fisheye624',
+                                   (0.1, 0.0, 0.0, 0.0))
+            self.assertIsNone(self.send(frame(self.t0 + 1.2, [box(x, y, w, h, 'cup', 1)],
+                                              intr=odd), timeout=3.0))
+            self.counter('frames_dropped_bad_input', 1)
+            out = self.send(frame(self.t0 + 1.4, [box(300, 200, 60, 60, 'cup', 1)]))
+            self.assertIsNotNone(out, 'the node stopped mapping after an unsupported camera model')
+            self.check_world_points(out.objects[0], 300, 200, 60, 60)
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and not any(
+                    m.level == Log.ERROR and 'fisheye624' in m.msg for m in logs):
+                time.sleep(0.1)
+            texts = [m.msg for m in logs]
+            self.assertTrue(any('plumb_bob distortion' in t and m.level == Log.INFO
+                                for t, m in zip(texts, logs)), texts)
+            self.assertTrue(any(m.level == Log.ERROR and "'fisheye624'" in m.msg
+                                and 'not supported' in m.msg and 'plumb_bob' in m.msg
+                                for m in logs), texts)
+        finally:
+            sub.unregister()
 
     def jump_back(self, seconds, moving_x=None):
         """Map a frame of the moving camera, then move simulated time ``seconds`` back (as

@@ -77,6 +77,32 @@ def test_camera_info():
         cv.intrinsics_from_camera_info(CameraInfo(width=640, height=480))
 
 
+def test_camera_info_distortion_is_read_and_zero_d_is_pinhole():
+    info = cv.camera_info_from_intrinsics(CameraIntrinsics(585.0, 586.0, 320.0, 240.0, 640, 480))
+    assert (info.distortion_model, list(info.D)) == ('plumb_bob', [0.0] * 5)
+    assert cv.intrinsics_from_camera_info(info).D == ()      # D all zero: no distortion
+    info.D = [-0.2, 0.05, 0.001, 0.0, 0.0]
+    intr = cv.intrinsics_from_camera_info(info)
+    assert intr.distorted and intr.distortion_model == 'plumb_bob'
+    assert intr.D == (-0.2, 0.05, 0.001, 0.0, 0.0)
+    assert cv.intrinsics_from_camera_info(info, distortion=False) == intr.pinhole()
+    back = cv.camera_info_from_intrinsics(intr)
+    assert back.distortion_model == 'plumb_bob' and tuple(back.D) == intr.D
+    assert cv.intrinsics_from_camera_info(back) == intr
+    # an empty model name and D: pinhole; an unknown model with zero D: pinhole too
+    assert cv.intrinsics_from_camera_info(CameraInfo(
+        width=640, height=480, K=info.K, distortion_model='', D=[])).D == ()
+    assert not cv.intrinsics_from_camera_info(CameraInfo(
+        width=640, height=480, K=info.K, distortion_model='fisheye624', D=[0.0] * 4)).distorted
+    # an unknown model with non-zero D converts (the detection node needs no projection) and
+    # is refused where projection needs it, naming the model
+    odd = cv.intrinsics_from_camera_info(CameraInfo(
+        width=640, height=480, K=info.K, distortion_model='fisheye624', D=[0.1] * 4))
+    assert odd.distortion_model == 'fisheye624'
+    with pytest.raises(ValueError, match="'fisheye624' with non-zero D is not supported"):
+        odd.validate()
+
+
 def test_point_cloud_roundtrip_with_and_without_rgb():
     pts = RNG.normal(size=(100, 3)).astype(np.float32)
     header = Header(frame_id='map')

@@ -191,3 +191,49 @@ def test_listener_clears_the_buffer_when_tf_stamps_jump_back(wall_rostime):
         np.testing.assert_allclose(cloud_to_points(out.objects[0].cloud)[:, 0], 2.5, atol=1e-4)
     finally:
         listener.unregister()
+
+
+def test_camera_model_logged_once_per_change_and_unsupported_model_drops_frames():
+    lines = []
+    proc = MappingProcessor(raw_cfg(), buffer_with(T_WC),
+                            log_camera=lambda text, error: lines.append((text, error)))
+    x, y, w, h = 0, 0, 40, 30            # a corner, where the lens moves pixels most
+    pin, _ = proc.process(message([instance(x, y, w, h)]))
+    proc.process(message([instance(x, y, w, h)], stamp=100.5))
+    assert len(lines) == 1 and not lines[0][1] and 'pinhole' in lines[0][0]
+    lens = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480, 'plumb_bob',
+                            (-0.25, 0.07, 0.0, 0.0, 0.0))
+    out, _ = proc.process(message([instance(x, y, w, h)], stamp=101.0, intr=lens))
+    assert len(lines) == 2 and not lines[1][1]
+    assert 'plumb_bob' in lines[1][0] and 'undistorted ray' in lines[1][0]
+    pts, pin_pts = cloud_to_points(out.objects[0].cloud), cloud_to_points(pin.objects[0].cloud)
+    assert np.abs(pts - pin_pts).max() > 0.1   # the corner rays differ by decimetres at 2 m
+    np.testing.assert_allclose(pts[:, 0], 2.5, atol=1e-5)   # still on the plane 2 m ahead
+    odd = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480, 'fisheye624', (0.1,) * 4)
+    for stamp in (102.0, 102.5):
+        with pytest.raises(DropFrame) as exc:
+            proc.process(message([instance(x, y, w, h)], stamp=stamp, intr=odd))
+        assert exc.value.reason == 'bad_input' and exc.value.error
+        assert exc.value.key == 'camera_model'
+        text = str(exc.value)
+        assert "'fisheye624'" in text and 'plumb_bob' in text and 'equidistant' in text
+        assert CAM in text
+    assert len(lines) == 3 and lines[2][1] and "'fisheye624'" in lines[2][0]  # once, an error
+    with pytest.raises(DropFrame):                       # also a frame without detections
+        proc.process(message([], stamp=103.0, intr=odd))
+    out, _ = proc.process(message([instance(x, y, w, h)], stamp=104.0))
+    assert len(lines) == 4 and 'pinhole' in lines[3][0] and len(out.objects) == 1
+
+
+def test_undistort_false_ignores_camera_info_d():
+    lines = []
+    lens = CameraIntrinsics(525.0, 525.0, 319.5, 239.5, 640, 480, 'plumb_bob',
+                            (-0.25, 0.07, 0.0, 0.0, 0.0))
+    proc = MappingProcessor(raw_cfg(undistort=False), buffer_with(T_WC),
+                            log_camera=lambda text, error: lines.append((text, error)))
+    out, _ = proc.process(message([instance(0, 0, 40, 30)], intr=lens))
+    ref, _ = MappingProcessor(raw_cfg(), buffer_with(T_WC)).process(
+        message([instance(0, 0, 40, 30)]))
+    np.testing.assert_array_equal(cloud_to_points(out.objects[0].cloud),
+                                  cloud_to_points(ref.objects[0].cloud))
+    assert len(lines) == 1 and 'pinhole' in lines[0][0] and 'undistort: false' in lines[0][0]

@@ -22,6 +22,11 @@ class MappingConfig:
         depth_scale: metres per unit of 16UC1 depth (0.001 = millimetres); 32FC1 is metres.
         min_depth, max_depth: valid depth range, metres; depth outside it (and 0, NaN, inf)
             makes no point.
+        undistort: back-project through the lens distortion of camera_info (its D, for the
+            ``plumb_bob``, ``rational_polynomial`` and ``equidistant`` models; see
+            :mod:`~semantic_mapping.mapping.camera_model`) instead of K alone; read where
+            camera_info is converted (the mapping node, the offline mapper). False ignores D
+            (images already rectified but published with the raw camera's camera_info).
         erosion_kernel: side of the square erosion kernel in pixels (thesis 4.2.3, depth
             bleeding); 0 or 1 turns erosion off.
         erosion_iterations: times the erosion is applied; 0 turns it off.
@@ -50,6 +55,7 @@ class MappingConfig:
     depth_scale: float = 0.001
     min_depth: float = 0.1
     max_depth: float = 6.0
+    undistort: bool = True
     erosion_kernel: int = 5
     erosion_iterations: int = 1
     pixel_stride: int = 2

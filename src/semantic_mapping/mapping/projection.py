@@ -1,4 +1,6 @@
-"""Back-projection of masked depth pixels (thesis 4.1.2): X = (u - cx) Z / fx, Y = (v - cy) Z / fy."""
+"""Back-projection of masked depth pixels (thesis 4.1.2): X = (u - cx) Z / fx, Y = (v - cy) Z / fy,
+or, for a camera with lens distortion, through each pixel's undistorted ray
+(:mod:`semantic_mapping.mapping.camera_model`)."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 from semantic_mapping.geometry import CameraIntrinsics
+from semantic_mapping.mapping.camera_model import backproject_distorted
 
 
 def backproject_pixels(u: np.ndarray, v: np.ndarray, z: np.ndarray,
@@ -16,11 +19,15 @@ def backproject_pixels(u: np.ndarray, v: np.ndarray, z: np.ndarray,
     Args:
         u, v: (N,) pixel coordinates (pixel centres at integers, as in CameraInfo.K).
         z: (N,) depth, metres, finite.
-        intr: intrinsics, fx and fy > 0.
+        intr: intrinsics, fx and fy > 0; with a non-zero ``D`` the pixels' undistorted rays
+            are used (:func:`~semantic_mapping.mapping.camera_model.backproject_distorted`).
 
     Returns:
-        (N, 3) float32 metres in the optical frame (x right, y down, z forward).
+        (N, 3) float32 metres in the optical frame (x right, y down, z forward); with
+        distortion, NaN rows for pixels that have no ray.
     """
+    if intr.distorted:
+        return backproject_distorted(u, v, z, intr)
     z = np.asarray(z, dtype=np.float32)
     out = np.empty((z.shape[0], 3), dtype=np.float32)
     out[:, 0] = (np.asarray(u, dtype=np.float32) - np.float32(intr.cx)) * z / np.float32(intr.fx)
@@ -58,6 +65,8 @@ def backproject(depth_m: np.ndarray, mask: Optional[np.ndarray], intr: CameraInt
     rows, cols = np.nonzero(valid)
     pts = backproject_pixels(cols * stride + offset[0], rows * stride + offset[1],
                              z[rows, cols], intr)
+    if intr.distorted:
+        pts = pts[np.isfinite(pts[:, 0])]  # pixels without a ray make no point
     if T_world_camera is not None and pts.shape[0]:
         T = np.asarray(T_world_camera, dtype=np.float64)
         pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
@@ -115,6 +124,8 @@ def project_masked(depth: np.ndarray, mask: np.ndarray, intr: CameraIntrinsics,
     if not valid.all():
         rows, cols, z = rows[valid], cols[valid], z[valid]
     pts = backproject_pixels(cols * stride + offset[0], rows * stride + offset[1], z, intr)
+    if intr.distorted:
+        pts = pts[np.isfinite(pts[:, 0])]  # pixels without a ray make no point
     if T_world_camera is not None and pts.shape[0]:
         T = np.asarray(T_world_camera, dtype=np.float64)
         pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(

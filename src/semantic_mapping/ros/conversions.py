@@ -193,27 +193,53 @@ def numpy_to_image(arr: np.ndarray, encoding: str, header: Optional[Header] = No
 
 # ----------------------------------------------------------------------------------- camera info
 
-def intrinsics_from_camera_info(msg: CameraInfo) -> CameraIntrinsics:
-    """Intrinsics from CameraInfo.K (row-major 3x3). Raises ConversionError when unusable."""
+def intrinsics_from_camera_info(msg: CameraInfo, distortion: bool = True) -> CameraIntrinsics:
+    """Intrinsics from CameraInfo: K (row-major 3x3), the image size and, with ``distortion``,
+    ``distortion_model`` and D.
+
+    A D that is empty or all zero (the simulator's, a RealSense colour stream's) is no
+    distortion whatever the model's name: the intrinsics get ``D=()`` and the pinhole code
+    path. R (rectification) and P are not read: the images are taken as the raw ones that K
+    and D describe (a monocular camera's R is the identity).
+
+    Args:
+        msg: the camera info.
+        distortion: False ignores D (K only, as for images already rectified).
+
+    Raises:
+        ConversionError: K is not 9 values, a focal length is zero, negative or not finite,
+            the image size is zero. An unsupported distortion model is not an error here (a
+            node that does not project, e.g. the detection node, can use the image);
+            ``CameraIntrinsics.validate()`` names it where projection needs it.
+    """
     if len(msg.K) != 9:
         raise ConversionError('camera_info K has %d values, expected 9' % len(msg.K))
+    D = tuple(float(d) for d in msg.D) if distortion else ()
+    if not any(d != 0.0 for d in D):
+        D = ()
     intr = CameraIntrinsics(fx=float(msg.K[0]), fy=float(msg.K[4]), cx=float(msg.K[2]),
-                            cy=float(msg.K[5]), width=int(msg.width), height=int(msg.height))
+                            cy=float(msg.K[5]), width=int(msg.width), height=int(msg.height),
+                            distortion_model=str(msg.distortion_model) if D else '', D=D)
     try:
-        intr.validate()
+        intr.validate(distortion=False)
     except ValueError as exc:
         raise ConversionError(str(exc))
     return intr
 
 
 def camera_info_from_intrinsics(intr: CameraIntrinsics, header: Optional[Header] = None) -> CameraInfo:
-    """A CameraInfo for an undistorted pinhole camera with these intrinsics."""
+    """A CameraInfo for these intrinsics: their distortion model and D, or an undistorted
+    ``plumb_bob`` (D all zero) camera."""
     msg = CameraInfo()
     if header is not None:
         msg.header = header
     msg.width, msg.height = int(intr.width), int(intr.height)
-    msg.distortion_model = 'plumb_bob'
-    msg.D = [0.0] * 5
+    if intr.distorted:
+        msg.distortion_model = intr.distortion_model
+        msg.D = list(intr.D)
+    else:
+        msg.distortion_model = 'plumb_bob'
+        msg.D = [0.0] * 5
     msg.K = [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0]
     msg.R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
     msg.P = [intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
@@ -473,10 +499,11 @@ def frame_to_msg(frame: DetectionFrame, seq: int = 0) -> DetectionArray:
     return msg
 
 
-def _frame_depth(msg: DetectionArray) -> Tuple[CameraIntrinsics, np.ndarray]:
+def _frame_depth(msg: DetectionArray, distortion: bool = True
+                 ) -> Tuple[CameraIntrinsics, np.ndarray]:
     """(intrinsics, depth) of a DetectionArray; ConversionError when either is unusable or
-    their sizes differ."""
-    intr = intrinsics_from_camera_info(msg.camera_info)
+    their sizes differ. ``distortion``: as for :func:`intrinsics_from_camera_info`."""
+    intr = intrinsics_from_camera_info(msg.camera_info, distortion)
     depth = image_to_depth(msg.depth)
     if depth.shape != (intr.height, intr.width):
         raise ConversionError('depth image is %dx%d but camera_info says %dx%d; depth must be '
@@ -485,9 +512,10 @@ def _frame_depth(msg: DetectionArray) -> Tuple[CameraIntrinsics, np.ndarray]:
     return intr, depth
 
 
-def msg_to_frame(msg: DetectionArray) -> DetectionFrame:
-    """A DetectionFrame from a DetectionArray. Raises ConversionError on malformed content."""
-    intr, depth = _frame_depth(msg)
+def msg_to_frame(msg: DetectionArray, distortion: bool = True) -> DetectionFrame:
+    """A DetectionFrame from a DetectionArray (``distortion``: read camera_info's D, see
+    :func:`intrinsics_from_camera_info`). Raises ConversionError on malformed content."""
+    intr, depth = _frame_depth(msg, distortion)
     return DetectionFrame(stamp=stamp_to_sec(msg.header.stamp), frame_id=msg.header.frame_id,
                           instances=[msg_to_instance(d) for d in msg.detections], depth=depth,
                           intrinsics=intr)
@@ -544,10 +572,12 @@ def msg_to_object(msg: Object) -> ObjectRecord:
         confirmed=bool(msg.confirmed), dynamic=bool(msg.dynamic))
 
 
-def msg_to_frame_skipping(msg: DetectionArray) -> Tuple[DetectionFrame, List[Tuple[int, str]]]:
+def msg_to_frame_skipping(msg: DetectionArray, distortion: bool = True
+                          ) -> Tuple[DetectionFrame, List[Tuple[int, str]]]:
     """Like :func:`msg_to_frame`, but a detection that cannot be decoded (mask size not its
     box's, a colour mask, a truncated or zero-size mask image) is left out instead of failing
-    the frame; the depth and camera_info must still be good.
+    the frame; the depth and camera_info must still be good. ``distortion``: read
+    camera_info's D (see :func:`intrinsics_from_camera_info`).
 
     Returns:
         (the frame with the good detections in their order, ``(index in msg.detections,
@@ -556,7 +586,7 @@ def msg_to_frame_skipping(msg: DetectionArray) -> Tuple[DetectionFrame, List[Tup
     Raises:
         ConversionError: unusable camera_info or depth image, or their sizes differ.
     """
-    intr, depth = _frame_depth(msg)
+    intr, depth = _frame_depth(msg, distortion)
     instances: List[Instance] = []
     skipped: List[Tuple[int, str]] = []
     for i, det in enumerate(msg.detections):

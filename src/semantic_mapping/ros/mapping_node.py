@@ -28,7 +28,9 @@ import tf2_ros
 from std_msgs.msg import Header
 from tf2_msgs.msg import TFMessage
 
+from semantic_mapping.geometry import CameraIntrinsics
 from semantic_mapping.mapping import FrameError, FrameResult, MappingConfig, map_frame
+from semantic_mapping.mapping.camera_model import describe as describe_camera_model
 from semantic_mapping.msg import DetectionArray, ObjectArray
 from semantic_mapping.ros.conversions import (ConversionError, msg_to_frame_skipping,
                                               object_to_msg, stamp_to_sec, transform_to_matrix)
@@ -48,11 +50,15 @@ COUNTERS = ('frames_received', 'frames_published', 'frames_dropped_busy',
 
 class DropFrame(Exception):
     """A frame cannot be mapped. ``reason`` is the counter suffix (``bad_input``,
-    ``no_transform``); the text says what was wrong, with frames and stamps, and what to do."""
+    ``no_transform``); the text says what was wrong, with frames and stamps, and what to do.
+    ``key`` is the kind of problem its log line is throttled by (default: ``reason``);
+    ``error``: logged as an error (a configuration the node cannot work with), not a warning."""
 
-    def __init__(self, reason: str, text: str):
+    def __init__(self, reason: str, text: str, key: str = '', error: bool = False):
         super().__init__(text)
         self.reason = reason
+        self.key = key or reason
+        self.error = error
 
 
 class DuplicateGuard:
@@ -150,13 +156,47 @@ class MappingProcessor:
 
     Stages timed into ``stats``: ``convert``, ``tf``, ``project``, ``filter``, ``box``,
     ``to_msg`` and ``total``; the counters of :data:`COUNTERS` for objects and points.
+
+    The camera model (pinhole, or the lens distortion of camera_info's D with
+    ``cfg.undistort``) is checked whenever the frames' intrinsics change: ``log_camera(text,
+    error)`` gets one line saying which model back-projection uses
+    (:func:`~semantic_mapping.mapping.camera_model.describe`; ``error`` False) or why the
+    model cannot be used (``error`` True); an unsupported distortion model drops every frame
+    with it (:class:`DropFrame` ``bad_input``, ``error`` set).
     """
 
     def __init__(self, cfg: MappingConfig, buffer: tf2_ros.Buffer,
-                 stats: Optional[StageStats] = None):
+                 stats: Optional[StageStats] = None,
+                 log_camera: Optional[Callable[[str, bool], None]] = None):
         self.cfg = cfg
         self.buffer = buffer
         self.stats = stats if stats is not None else StageStats()
+        self.log_camera = log_camera
+        self._camera: Optional[CameraIntrinsics] = None  # the last intrinsics checked
+        self._camera_error = ''                          # what is wrong with them, '' if usable
+
+    def check_camera(self, intr: CameraIntrinsics) -> None:
+        """Check the camera model of a frame's intrinsics when they changed since the last
+        frame, logging the model used (``log_camera``).
+
+        Raises:
+            DropFrame('bad_input', error=True): an unsupported distortion model or unusable D
+                (the text names the model and what is supported).
+        """
+        if intr != self._camera:
+            self._camera = intr
+            try:
+                line = describe_camera_model(intr)
+                self._camera_error = ''
+            except ValueError as exc:
+                line = 'camera model unusable, frames from this camera are dropped: %s' % exc
+                self._camera_error = str(exc)
+            if not self.cfg.undistort:
+                line += ' (undistort: false, camera_info D ignored)'
+            if self.log_camera is not None:
+                self.log_camera(line, bool(self._camera_error))
+        if self._camera_error:
+            raise DropFrame('bad_input', self._camera_error, key='camera_model', error=True)
 
     def lookup(self, camera_frame: str, stamp: rospy.Time) -> np.ndarray:
         """``T_world_camera`` (4, 4) float64 at ``stamp``; waits up to ``cfg.tf_timeout``.
@@ -233,10 +273,16 @@ class MappingProcessor:
         stamp = msg.header.stamp
         with stats.time('convert'):
             try:
-                frame, skipped = msg_to_frame_skipping(msg)
+                frame, skipped = msg_to_frame_skipping(msg, self.cfg.undistort)
             except ConversionError as exc:
                 raise DropFrame('bad_input', 'frame %r at stamp %.6f: %s'
                                 % (msg.header.frame_id, stamp_to_sec(stamp), exc))
+            try:
+                self.check_camera(frame.intrinsics)
+            except DropFrame as exc:
+                raise DropFrame(exc.reason, 'frame %r at stamp %.6f: %s'
+                                % (msg.header.frame_id, stamp_to_sec(stamp), exc), exc.key,
+                                exc.error)
         stats.count('objects_received', len(frame.instances) + len(skipped))
         warnings: List[Tuple[str, str]] = []
         if skipped:
@@ -302,7 +348,10 @@ class MappingNode:
         self.listener = ResettingTfListener(self.buffer, cfg.stamp_jump_reset,
                                             on_reset=lambda: self.stats.count('tf_resets'))
         self._resets_seen = 0
-        self.processor = MappingProcessor(cfg, self.buffer, self.stats)
+        self.processor = MappingProcessor(
+            cfg, self.buffer, self.stats,
+            log_camera=lambda text, error: (rospy.logerr if error else rospy.loginfo)(
+                '%s: %s', rospy.get_name(), text))
         self._last_stamp: Optional[float] = None
         self.duplicates = DuplicateGuard()
         self.throttle = KeyedThrottle(5.0)
@@ -354,7 +403,8 @@ class MappingNode:
             return  # shutting down
         except DropFrame as exc:
             self.stats.count('frames_dropped_' + exc.reason)
-            self._warn(exc.reason, 'dropped a frame: %s' % exc)
+            self.throttle.log(rospy.logerr if exc.error else rospy.logwarn,
+                              '%s: dropped a frame: %s' % (rospy.get_name(), exc), key=exc.key)
             return
         for kind, text in result.warnings:
             self._warn('input_' + kind, text)

@@ -250,7 +250,9 @@ class OfflineMapper:
                 print('offline_mapper: %s has no transforms on %s / %s; every frame will be '
                       'dropped (no T_world_camera)' % (bag_path, self.topics.tf,
                                                       self.topics.tf_static), file=stream)
-            self.mapper = MappingProcessor(self.mapping_cfg, self.buffer, self.mapping_stats)
+            self.mapper = MappingProcessor(
+                self.mapping_cfg, self.buffer, self.mapping_stats,
+                log_camera=lambda text, error: print('offline_mapper: %s' % text, file=stream))
             pairer = StampPairer([k for k in kinds.values() if k != 'color'],
                                  self.detection_cfg.sync_slop)
             bar = Progress(total, 'offline_mapper', stream) if progress else None
