@@ -7,7 +7,8 @@ in), removals, clean-ups, queries and loads, and checks after every step: no exc
 never loses an object (every object that was there is still there unless fused into another,
 removed or cleaned up); the object count adds up; IDs unique, increasing and never reused; every
 accepted observation is one vote on exactly one object (votes are conserved); the label is the
-majority of the votes and one that was observed; boxes contain the clouds. Settings:
+majority of the votes and one that was observed; boxes contain the clouds and are never longer
+than the class allows (``size_prior``); ``apart`` names only other objects. Settings:
 ``fuzz_common``.
 """
 
@@ -73,6 +74,13 @@ def world_configs():
         fuse_fragments=st.booleans(),
         merge_mode=st.sampled_from(['incremental', 'full']),
         support_ratio=st.sampled_from([0.0, 0.1]),
+        cross_label_dice=st.sampled_from(['global', 'local']),
+        symmetric_dice=st.booleans(),
+        max_size_ratio=st.sampled_from([0.0, 3.0]),
+        size_prior=st.booleans(),
+        stray_share=st.sampled_from([0.0, 0.1]),
+        fuse_requires_contact=st.booleans(),
+        keep_apart_coobserved=st.booleans(),
         confirm_detections=st.integers(1, 3),
         confirm_window=st.sampled_from([1.0, 10.0]),
         dynamic_timeout=st.sampled_from([0.5, 3.0]),
@@ -239,9 +247,13 @@ class WorldMachine(RuleBasedStateMachine):
         assert not set(ids) & self.gone, 'a removed or fused ID came back'
         assert self.model.next_id > max(self.issued, default=0)
         assert votes_total(self.model) == self.votes, 'votes not conserved'
+        cfg = self.model.cfg
         for o in objs:
             check_object(o)
             assert set(o.votes) <= self.labels
+            assert np.max(o.box.extent) <= cfg.max_size(o.label) + 1e-6, \
+                '%r box %s longer than its class allows' % (o.label, o.box.extent)
+            assert o.id not in o.apart and o.apart <= set(ids)
         everything = self.model.query((0.0, 0.0, 0.0), math.inf)
         assert sorted(r.id for r in everything) == ids
 
@@ -305,8 +317,10 @@ def test_an_object_seen_again_is_reidentified(seed, label, mode, same_label):
     cfg = WorldConfig(dice_mode=mode, track_gap=0.0)
     model = WorldModel(cfg)
     rng = np.random.default_rng(seed)
-    pts = testing.box_surface(rng.uniform(-3, 3, 3), rng.uniform(0.2, 0.6, 3), step=0.04,
-                              noise=0.002, rng=rng)
+    size = rng.uniform(0.2, 0.6, 3)
+    if label == 'cup':
+        size *= 0.45                    # within the cup's size prior (0.3 m)
+    pts = testing.box_surface(rng.uniform(-3, 3, 3), size, step=0.04, noise=0.002, rng=rng)
     rec = ObjectRecord(label=label, class_id=1, score=0.9, points=pts, centroid=np.zeros(3),
                        box=OrientedBox.empty())
     first = model.update([rec], 1.0)

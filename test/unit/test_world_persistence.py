@@ -168,3 +168,31 @@ def test_crash_between_renames_is_recovered(world, tmp_path):
     os.makedirs(tmp)
     assert [o.id for o in load_map(path)] == [1]
     assert not os.path.exists(old) and not os.path.exists(tmp)
+
+
+def test_objects_seen_apart_stay_apart_through_save_and_load(tmp_path):
+    """``apart`` (seen as separate detections in one frame) is saved; maps saved before it
+    existed load with none; loading a map beside another renumbers the IDs it names."""
+    w = WorldModel(WorldConfig())
+    for t in (1.0, 2.0):
+        w.update([obs(box_surface([0.0, 0.0, 0.4])), obs(box_surface([0.7, 0.0, 0.4], seed=1))],
+                 stamp=t)
+    assert [o.apart for o in w.objects()] == [{2}, {1}]
+    path = str(tmp_path / 'map')
+    save_map(path, w.objects(), next_id=w.next_id)
+    assert [o.apart for o in load_map(path)] == [{2}, {1}]
+    w2 = WorldModel(WorldConfig())
+    w2.load(load_map(path), replace=True)
+    assert w2.load(load_map(path), replace=False) == [3, 4]
+    assert [o.apart for o in w2.objects()] == [{2}, {1}, {4}, {3}]
+    # a map without the field (saved before it existed) still loads
+    doc = json.load(open(os.path.join(path, 'objects.json')))
+    for entry in doc['objects']:
+        del entry['apart']
+    json.dump(doc, open(os.path.join(path, 'objects.json'), 'w'))
+    assert [o.apart for o in load_map(path)] == [set(), set()]
+    # and a garbled one is named
+    doc['objects'][0]['apart'] = ['two']
+    json.dump(doc, open(os.path.join(path, 'objects.json'), 'w'))
+    with pytest.raises(MapFormatError, match='apart'):
+        load_map(path)

@@ -25,6 +25,8 @@ FACE = FULL[FULL[:, 0] < -0.24]
 PART = FACE[(FACE[:, 1] < 0.0) & (FACE[:, 2] < 0.45)]
 #: the +x face: shares no cell with the -x face
 BACK = FULL[FULL[:, 0] > 0.24]
+#: a view from above: both faces and the top that joins them
+ABOVE = FULL[(FULL[:, 0] < -0.24) | (FULL[:, 0] > 0.24) | (FULL[:, 2] > 0.88)]
 
 
 def test_partial_view_of_a_large_object_merges_with_the_local_dice():
@@ -67,7 +69,7 @@ def test_a_view_matching_two_fragments_fuses_them():
     w.update([obs(FACE, track_id=1)], stamp=0.0)
     w.update([obs(BACK, track_id=2)], stamp=1.0)
     assert len(w) == 2
-    r = w.update([obs(FULL, track_id=3)], stamp=2.0)   # sees both sides at once
+    r = w.update([obs(ABOVE, track_id=3)], stamp=2.0)  # sees both sides at once
     assert len(w) == 1 and len(r.fused) == 1
     (o,) = w.get_all()
     assert r.assigned == [o.id] and o.n_detections == 3
@@ -78,7 +80,7 @@ def test_a_view_matching_two_fragments_fuses_them():
     thesis = WorldModel(WorldConfig(fuse_fragments=False))
     thesis.update([obs(FACE, track_id=1)], stamp=0.0)
     thesis.update([obs(BACK, track_id=2)], stamp=1.0)
-    thesis.update([obs(FULL, track_id=3)], stamp=2.0)
+    thesis.update([obs(ABOVE, track_id=3)], stamp=2.0)
     assert len(thesis) == 2
 
 

@@ -4,9 +4,46 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import List
+from typing import Dict, List
 
 from semantic_mapping.cloud import CloudFilterConfig
+
+#: The largest plausible side of one instance of each COCO class, metres (``class_max_size``):
+#: the longest box side of a large real instance of the class (furniture and appliance
+#: catalogue sizes, animal body lengths, vehicle lengths) with some slack for depth noise.
+#: Keys are the COCO names with spaces written as underscores (ROS parameter names cannot
+#: hold spaces); :func:`max_size_of` looks labels up that way.
+COCO_MAX_SIZE: Dict[str, float] = {
+    'person': 2.2, 'bicycle': 2.0, 'car': 5.5, 'motorcycle': 2.6, 'airplane': 80.0,
+    'bus': 15.0, 'train': 30.0, 'truck': 20.0, 'boat': 30.0, 'traffic_light': 1.5,
+    'fire_hydrant': 1.0, 'stop_sign': 1.2, 'parking_meter': 1.8, 'bench': 3.0, 'bird': 1.0,
+    'cat': 1.0, 'dog': 1.3, 'horse': 3.0, 'sheep': 1.8, 'cow': 3.0, 'elephant': 7.5,
+    'bear': 3.0, 'zebra': 3.0, 'giraffe': 6.0, 'backpack': 0.8, 'umbrella': 1.6,
+    'handbag': 0.6, 'tie': 1.6, 'suitcase': 1.0, 'frisbee': 0.35, 'skis': 2.2,
+    'snowboard': 1.9, 'sports_ball': 0.8, 'kite': 3.0, 'baseball_bat': 1.1,
+    'baseball_glove': 0.4, 'skateboard': 1.2, 'surfboard': 3.5, 'tennis_racket': 0.8,
+    'bottle': 0.45, 'wine_glass': 0.35, 'cup': 0.3, 'fork': 0.3, 'knife': 0.45, 'spoon': 0.3,
+    'bowl': 0.5, 'banana': 0.4, 'apple': 0.15, 'sandwich': 0.35, 'orange': 0.15,
+    'broccoli': 0.4, 'carrot': 0.4, 'hot_dog': 0.35, 'pizza': 0.6, 'donut': 0.2, 'cake': 0.6,
+    'chair': 1.3, 'couch': 3.2, 'potted_plant': 2.0, 'bed': 2.6, 'dining_table': 3.0,
+    'toilet': 1.0, 'tv': 2.3, 'laptop': 0.6, 'mouse': 0.2, 'remote': 0.35, 'keyboard': 0.6,
+    'cell_phone': 0.25, 'microwave': 0.8, 'oven': 1.0, 'toaster': 0.5, 'sink': 1.3,
+    'refrigerator': 2.0, 'book': 0.6, 'clock': 1.0, 'vase': 1.0, 'scissors': 0.35,
+    'teddy_bear': 1.5, 'hair_drier': 0.4, 'toothbrush': 0.3,
+}
+
+
+def max_size_of(label: str, table: Dict[str, float], default: float) -> float:
+    """The largest plausible side of an object of ``label``, metres (``inf`` = no limit).
+
+    ``table`` is looked up by the label with spaces as underscores (``dining table`` ->
+    ``dining_table``), then by the label as it is; unlisted labels get ``default``
+    (0 = no limit).
+    """
+    v = table.get(label.replace(' ', '_'), table.get(label))
+    if v is None:
+        v = default
+    return float(v) if v > 0 else math.inf
 
 
 @dataclasses.dataclass
@@ -34,7 +71,35 @@ class WorldConfig:
             ``search_radius``) when that object was seen at most this many seconds before;
             0 = track IDs are not used for re-identification.
         fuse_fragments: when one observation matches several objects of its label, they are
-            fused into one (fragments of one object that this view connects).
+            fused into one (fragments of one object that this view connects), unless a check
+            below refuses it.
+        cross_label_dice: how a view of another label than the object's is compared:
+            ``global``: the Dice of the whole clouds must exceed 2 x ``dice_threshold`` (the
+            view covers about what the object is, with a flickering label); ``local``: the
+            ``dice_mode`` Dice (a chair beside a table fits the table where it was seen).
+        symmetric_dice: the ``local`` Dice counts the shared cells from both sides (view
+            cells near the object and object cells near the view, over both sizes), so a view
+            that only surrounds a small object does not score as if it were the object; False:
+            view cells only, capped at 1.
+        max_size_ratio: a view with more than this many times the object's occupied cells
+            is not matched to it by the Dice (the object would be a small part of what the
+            view saw: a cup inside a view of the table top); 0 = off. The tracker's match is
+            not affected (it followed the object in the image).
+        size_prior: no object may grow past the largest plausible size of its class
+            (``class_max_size``): a merge or a new object whose box would be longer keeps
+            only the window of that length with the most evidence (cell support) along each
+            box axis; a fusion or a track match whose union would be longer is refused.
+        class_max_size: label (spaces as underscores) -> largest plausible box side, metres
+            (:data:`COCO_MAX_SIZE` for the 80 COCO classes).
+        default_max_size: the same for labels not in ``class_max_size``, metres; 0 = no limit.
+        fuse_requires_contact: fragments are fused only when they and the view are one
+            connected piece (26-connected ``dice_cell`` cells): two chairs with a gap between
+            them stay two even when one view reaches both.
+        keep_apart_coobserved: two objects that were seen as separate detections in one
+            frame are never fused (the detector told them apart).
+        stray_share: the reported cloud and box leave out the pieces of an object's cloud
+            that are not connected to the rest (26-connected ``dice_cell`` cells) and hold less
+            than this share of its evidence (points weighted by their cell's support); 0 = off.
         support_ratio: the reported cloud (services, saved maps) leaves out the points in
             ``dice_cell`` cells seen in fewer frames than this fraction of the most-seen
             neighbouring cell (depth noise beside the surface); 0 = every stored point.
@@ -75,6 +140,16 @@ class WorldConfig:
     dice_tolerance: int = 1
     track_gap: float = 2.0
     fuse_fragments: bool = True
+    cross_label_dice: str = 'global'
+    symmetric_dice: bool = True
+    max_size_ratio: float = 3.0
+    size_prior: bool = True
+    class_max_size: Dict[str, float] = dataclasses.field(
+        default_factory=lambda: dict(COCO_MAX_SIZE))
+    default_max_size: float = 3.0
+    fuse_requires_contact: bool = True
+    keep_apart_coobserved: bool = True
+    stray_share: float = 0.1
     support_ratio: float = 0.1
     cleaning: CloudFilterConfig = dataclasses.field(
         default_factory=lambda: CloudFilterConfig(min_points=20))
@@ -91,6 +166,13 @@ class WorldConfig:
     autosave_period: float = 0.0
     save_on_shutdown: bool = True
     marker_text_size: float = 0.1
+
+    def max_size(self, label: str) -> float:
+        """The largest box side an object of ``label`` may have, metres: ``class_max_size``
+        (or ``default_max_size``) with ``size_prior`` on, else ``inf``."""
+        if not self.size_prior:
+            return math.inf
+        return max_size_of(label, self.class_max_size, self.default_max_size)
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -119,6 +201,17 @@ class WorldConfig:
             raise ValueError('dice_neighbourhood and dice_tolerance must be >= 0 cells, got %r '
                              'and %r' % (self.dice_neighbourhood, self.dice_tolerance))
         non_negative('track_gap')
+        if self.cross_label_dice not in ('global', 'local'):
+            raise ValueError("cross_label_dice must be 'global' or 'local', got %r"
+                             % self.cross_label_dice)
+        non_negative('max_size_ratio')
+        non_negative('default_max_size')
+        for label, size in self.class_max_size.items():
+            if not (isinstance(size, (int, float)) and math.isfinite(size) and size > 0):
+                raise ValueError('class_max_size[%r] must be a positive number of metres, got %r'
+                                 % (label, size))
+        if not 0.0 <= self.stray_share < 1.0:
+            raise ValueError('stray_share must lie in [0, 1), got %r' % self.stray_share)
         if not 0.0 <= self.support_ratio <= 1.0:
             raise ValueError('support_ratio must lie in [0, 1], got %r' % self.support_ratio)
         if self.merge_mode not in ('incremental', 'full'):

@@ -9,19 +9,23 @@ for each:
 - static class: re-identifies it per Algorithm 3 among the objects that existed *before* the
   frame (:func:`~semantic_mapping.world.reid.reidentify`: candidates with a centroid within
   ``search_radius``; same label needs Dice > ``dice_threshold``, a different label
-  Dice > 2 x ``dice_threshold``; the candidate with the highest Dice wins), then merges it into
-  the match (:meth:`~semantic_mapping.world.objects.MappedObject.merge_views`: concatenate,
-  voxelize and clean with :func:`semantic_mapping.cloud.clean_cloud`, new minimal oriented box;
-  majority label with ties broken by the highest confidence) or inserts a new object.
+  Dice > 2 x ``dice_threshold``; the candidate with the highest Dice wins; the safeguards of
+  :mod:`.reid` keep objects from eating each other), then merges it into the match
+  (:meth:`~semantic_mapping.world.objects.MappedObject.merge_views`: concatenate, voxelize and
+  clean with :func:`semantic_mapping.cloud.clean_cloud`, new minimal oriented box; majority
+  label with ties broken by the highest confidence; held to the class-size prior,
+  :meth:`~semantic_mapping.world.objects.MappedObject.fit_prior`) or inserts a new object.
   Observations of one frame are never matched to each other's new objects; several
-  observations matching one object are merged into it together.
+  observations matching one object are merged into it together; objects that one frame matched
+  as separate detections are remembered as apart (never fused).
 - dynamic class (``dynamic_labels``): replaces the points of the object of that label with the
   same track ID, else the nearest one within ``search_radius``, else inserts a new one
   (:func:`~semantic_mapping.world.reid.match_dynamic`).
 
-The parts: :mod:`.observation` (checking the input), :mod:`.reid` (the match rules),
-:mod:`.objects` (what happens to one object), :mod:`.merge` (merge geometry), :mod:`.support`
-(the reported cloud), :mod:`.index` (the centroid index).
+The parts: :mod:`.observation` (checking the input), :mod:`.reid` (the match and fusion
+rules), :mod:`.objects` (what happens to one object), :mod:`.merge` (merge geometry),
+:mod:`.prior` (the class-size prior), :mod:`.support` (the reported cloud), :mod:`.index` (the
+centroid index).
 
 Arrays stored in the map are never modified in place (they are read-only); readers get
 :class:`~semantic_mapping.types.ObjectRecord` snapshots that share them.
@@ -40,7 +44,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from semantic_mapping.types import ObjectRecord
+from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import reid
 from semantic_mapping.world.config import WorldConfig
 from semantic_mapping.world.index import CentroidIndex
@@ -64,6 +68,8 @@ class UpdateResult:
         rejected: per rejected observation, why.
         fused: IDs of objects merged into another one because a view matched both
             (``fuse_fragments``); ``assigned`` names the object they went to.
+        kept_apart: (ID, ID) pairs that a view matched both of but that were not fused
+            (:func:`~semantic_mapping.world.reid.fusion_refusal` says why).
     """
 
     assigned: List[Optional[int]] = dataclasses.field(default_factory=list)
@@ -72,6 +78,7 @@ class UpdateResult:
     replaced: List[int] = dataclasses.field(default_factory=list)
     rejected: List[str] = dataclasses.field(default_factory=list)
     fused: List[int] = dataclasses.field(default_factory=list)
+    kept_apart: List[Tuple[int, int]] = dataclasses.field(default_factory=list)
 
 
 class WorldModel:
@@ -159,6 +166,7 @@ class WorldModel:
             targets, bridges = self._match_frame(prepared)
             # lines 4-5: the matched objects take in their observations
             changed = self._update_matched(prepared, targets, result)
+            self._mark_apart(prepared, targets)
             alias = self._fuse_fragments(bridges, result)
             # lines 7-8: the others become new objects
             self._insert_new(prepared, targets, alias, result)
@@ -232,12 +240,33 @@ class WorldModel:
                 obj.merge_views([o.points for o in obs], self.cfg, [o.point_keys for o in obs])
                 result.merged.append(oid)
             obj.observe(obs, self.cfg)
+            obj.fit_prior(self.cfg)
         return groups
+
+    def _mark_apart(self, prepared: Sequence[Optional[Observation]],
+                    targets: Sequence[Optional[int]]) -> None:
+        """``keep_apart_coobserved``: static objects of one label that observations of this
+        frame matched separately are remembered as apart (:attr:`MappedObject.apart`): the
+        detector told them apart in one image, so no later view fuses them. Only objects
+        that existed before the frame count (new ones are not marked): one object that a
+        detector splits into two masks the first time it sees it (a table behind a chair)
+        can still be fused when a later view shows it whole."""
+        if not self.cfg.keep_apart_coobserved:
+            return
+        by_label: Dict[str, set] = {}
+        for ob, oid in zip(prepared, targets):
+            if ob is not None and oid is not None and not ob.dynamic and oid in self._objects:
+                by_label.setdefault(ob.label, set()).add(oid)
+        for ids in by_label.values():
+            if len(ids) > 1:
+                for oid in ids:
+                    self._objects[oid].apart |= ids - {oid}
 
     def _fuse_fragments(self, bridges: Sequence[Tuple[int, List[int]]],
                         result: UpdateResult) -> Dict[int, int]:
         """Fragments that one view connects become one object: the one seen in more frames
-        (then the lower ID) absorbs the other, which leaves the map (``result.fused``).
+        (then the lower ID) absorbs the other, which leaves the map (``result.fused``), unless
+        :func:`~semantic_mapping.world.reid.fusion_refusal` refuses (``result.kept_apart``).
 
         Returns:
             fused-away ID -> the ID of the object it is now part of.
@@ -251,6 +280,9 @@ class WorldModel:
                 keep, gone = self._objects[a], self._objects[b]
                 if (gone.n_detections, -gone.id) > (keep.n_detections, -keep.id):
                     keep, gone = gone, keep
+                if reid.fusion_refusal(keep, gone, self.cfg) is not None:
+                    result.kept_apart.append((keep.id, gone.id))
+                    continue
                 keep.absorb(gone, self.cfg)
                 del self._objects[gone.id]
                 result.fused.append(gone.id)
@@ -258,6 +290,9 @@ class WorldModel:
                     if v == gone.id:
                         alias[k] = keep.id
                 alias[gone.id] = keep.id
+                for o in self._objects.values():
+                    if gone.id in o.apart:
+                        o.apart = (o.apart - {gone.id}) | ({keep.id} - {o.id})
         return alias
 
     def _insert_new(self, prepared: Sequence[Optional[Observation]],
@@ -306,16 +341,21 @@ class WorldModel:
         """The cloud the map reports for ``obj`` (services, saved maps), (N', 3) float32
         read-only: with ``support_ratio`` > 0, the points in occupancy cells that were seen in
         fewer frames than ``support_ratio`` x the most-seen cell among their 26 neighbours are
-        left out (:mod:`semantic_mapping.world.support`). The stored cloud
-        (re-identification, merging) keeps every point; cells not in the count are kept.
-        Cached until the object changes."""
+        left out, with ``stray_share`` > 0 the unconnected pieces holding less than that share
+        of the evidence (:mod:`semantic_mapping.world.support`), and no side of its box is
+        longer than the class allows (``size_prior``). The stored cloud (re-identification,
+        merging) keeps every point; cells not in the count are kept. Cached until the object
+        changes."""
         return obj.reported_points(self.cfg)
 
+    def reported_box(self, obj: MappedObject) -> OrientedBox:
+        """The box the map reports for ``obj``: the minimal oriented box of
+        :meth:`reported_points` (services, markers, saved maps). Cached with it."""
+        return obj.reported_box_of(self.cfg)
+
     def _snapshot(self, obj: MappedObject) -> ObjectRecord:
-        """``obj`` as an ObjectRecord with its reported cloud."""
-        rec = obj.to_record()
-        rec.points = self.reported_points(obj)
-        return rec
+        """``obj`` as an ObjectRecord with its reported cloud and box."""
+        return obj.to_record(self.reported_points(obj), self.reported_box(obj))
 
     def query(self, center: Sequence[float], radius: float, label: str = '',
               confirmed_only: bool = False) -> List[ObjectRecord]:
@@ -362,14 +402,20 @@ class WorldModel:
 
     def objects(self) -> List[MappedObject]:
         """Independent copies of every object, ordered by ID (for saving or inspection), with
-        the reported cloud (:meth:`reported_points`)."""
+        the reported cloud and box (:meth:`reported_points`, :meth:`reported_box`) and
+        ``apart`` naming only objects still in the map."""
         with self._lock:
             out = []
             for _, o in sorted(self._objects.items()):
                 c = o.copy()
+                c.apart = {i for i in c.apart if i in self._objects}
                 pts = self.reported_points(o)
+                b = self.reported_box(o)
+                box = OrientedBox(b.center.copy(), b.R.copy(), b.extent.copy())
                 if pts is not o.points:
-                    c.set_points(pts, c.box, self.cfg.dice_cell)
+                    c.set_points(pts, box, self.cfg.dice_cell)
+                else:
+                    c.box = box
                 out.append(c)
             return out
 
@@ -446,13 +492,18 @@ class WorldModel:
             ids = []
             used = set(self._objects)
             top = max([self._next_id - 1, int(next_id) - 1] + [o.id for o in prepared] + list(used))
+            renamed = {}
             for o in prepared:
                 if o.id <= 0 or o.id in used:
                     top += 1
+                    renamed[o.id] = top
                     o.id = top
                 used.add(o.id)
                 ids.append(o.id)
+            loaded = set(ids)
             for o in prepared:
+                # ``apart`` names objects of the loaded map: follow their new IDs, drop others
+                o.apart = {renamed.get(i, i) for i in o.apart} & loaded - {o.id}
                 self._objects[o.id] = o
             self._objects = collections.OrderedDict(sorted(self._objects.items()))
             self._next_id = top + 1

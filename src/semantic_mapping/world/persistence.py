@@ -9,7 +9,9 @@ Each ``objects.json`` entry has: ``id``, ``label``, ``class_id``, ``score``, ``c
 ``box`` {``center`` [3], ``R`` [[3]x3] (columns = box axes), ``extent`` [3]}, ``n_detections``,
 ``first_seen`` / ``last_seen`` (seconds), ``stamps``, ``confirmed``, ``dynamic``, ``label_votes``
 {label: {``count``, ``max_score``, ``total_score``, ``class_id``}}, ``track_ids``, ``track_id``,
-``n_points`` and ``cloud`` (the PLY file name). Floats are written with full precision, so a
+``apart`` (IDs of the objects it was seen beside as a separate detection in one frame, never
+fused with it; optional: maps saved before it load with none), ``n_points`` and ``cloud`` (the
+PLY file name). Floats are written with full precision, so a
 round trip is exact.
 
 Writes are atomic: :func:`save_map` writes a complete new directory beside the target, then
@@ -213,6 +215,7 @@ def _entry(o: MappedObject) -> Dict[str, Any]:
                             'total_score': float(v.total_score), 'class_id': int(v.class_id)}
                         for k, v in o.votes.items()},
         'track_ids': [int(t) for t in o.track_ids], 'track_id': int(o.track_id),
+        'apart': sorted(int(i) for i in o.apart),
         'n_points': int(np.asarray(o.points).reshape(-1, 3).shape[0]),
         'cloud': 'object_%d.ply' % int(o.id),
     }
@@ -290,6 +293,8 @@ def _object(d: Any, root: str, index: str) -> MappedObject:
         raise MapFormatError('%s: %s has %d points, objects.json says %d (the map is '
                              'inconsistent)' % (where, cloud, points.shape[0], n_points))
     points.flags.writeable = False
+    apart = set(_numbers(_get(d, 'apart', list, where), int, where + ' apart')) \
+        if 'apart' in d else set()
     return MappedObject(
         id=oid, points=points, centroid=_array(_get(d, 'centroid', list, where), (3,),
                                                where + ' centroid'),
@@ -303,7 +308,8 @@ def _object(d: Any, root: str, index: str) -> MappedObject:
         last_seen=_get(d, 'last_seen', float, where),
         n_detections=_get(d, 'n_detections', int, where),
         stamps=_numbers(_get(d, 'stamps', list, where), float, where + ' stamps'),
-        confirmed=_get(d, 'confirmed', bool, where), dynamic=_get(d, 'dynamic', bool, where))
+        confirmed=_get(d, 'confirmed', bool, where), dynamic=_get(d, 'dynamic', bool, where),
+        apart=apart)
 
 
 # ------------------------------------------------------------------------------ atomic swapping

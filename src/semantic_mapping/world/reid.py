@@ -8,6 +8,25 @@ The rules that decide a match live here and only here:
   ``dice_threshold`` (same label) or twice it (another label).
 - :func:`match_dynamic` for dynamic classes: the object of that label with the same track ID,
   else the nearest candidate of that label.
+- :func:`fusion_refusal`: why two objects that one view matched must not be fused.
+
+The local Dice, the track IDs and fragment fusion let partial views of one object merge (on
+the simulated lab they raised mAP from 0.33 to 0.86); on real data, without safeguards, they
+let objects eat each other: a chair seen beside a table fits the table where it was seen,
+a cup's view with a patch of table top swallows the table, and a grown object matches
+everything near it. The safeguards, each with its switch in :class:`WorldConfig`:
+
+- ``cross_label_dice: global``: a view of another label must overlap the *whole* object
+  (the thesis's Dice > 2 x ``dice_threshold``): a flickering label on a view of the same
+  thing passes, a neighbouring object of another class that fits locally does not;
+- ``symmetric_dice``: the local Dice counts shared cells from both sides, so a view that only
+  surrounds a small object does not score as if it covered it;
+- ``max_size_ratio``: a view with far more cells than the object does not match it by the
+  Dice (the object would be a small part of what the view saw);
+- ``size_prior``: a track match whose union with the object would be longer than the class
+  allows is not trusted (a switched track ID), and such fusions are refused;
+- ``fuse_requires_contact``, ``keep_apart_coobserved``: fragments are fused only when they
+  touch through the view and were never seen as two detections in one frame.
 
 Candidates are ``(object, distance)`` pairs, distance in metres between the centroids, in map
 order. The functions only read; the world model applies what they decide.
@@ -21,6 +40,7 @@ from typing import AbstractSet, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from semantic_mapping import occupancy
+from semantic_mapping.world import merge, prior, support
 from semantic_mapping.world.config import WorldConfig
 from semantic_mapping.world.objects import MappedObject
 from semantic_mapping.world.observation import Observation
@@ -30,7 +50,7 @@ Candidate = Tuple[MappedObject, float]
 
 
 def overlap(ob: Observation, obj: MappedObject, near: Optional[np.ndarray],
-            tolerance: int) -> float:
+            tolerance: int, ob_grown: Optional[np.ndarray] = None) -> float:
     """The Dice of Algorithm 3 between an observation and an object, 0..1.
 
     Args:
@@ -38,12 +58,18 @@ def overlap(ob: Observation, obj: MappedObject, near: Optional[np.ndarray],
         near: ``dice_mode: local``: the observation's cells dilated by ``dice_neighbourhood``
             (sorted unique keys); None = ``dice_mode: global``.
         tolerance: ``dice_tolerance`` cells (``local`` only).
+        ob_grown: ``symmetric_dice``: the observation's cells dilated by ``tolerance``
+            (sorted unique keys); None = the one-sided count.
 
     ``global``: the plain Dice of the two occupancy grids (thesis). ``local``: the Dice between
-    the observation and the part of the object within ``near``, an observation cell counting
-    as shared when an object cell lies within ``tolerance`` cells (at most 1.0). A partial
-    view of a large, reconstructed object then scores by how well it fits where it was seen,
-    not by how much of the object it covers; separate objects still share no cells.
+    the observation and the part of the object within ``near``, a cell counting as shared
+    when a cell of the other lies within ``tolerance`` cells. A partial view of a large,
+    reconstructed object then scores by how well it fits where it was seen, not by how much
+    of the object it covers; separate objects still share no cells. Symmetric
+    (``ob_grown`` given): (view cells near the part + part cells near the view) / (view cells
+    + part cells), a true Dice with tolerance. One-sided: 2 x view cells near the part /
+    (view + part cells), capped at 1; it scores a view that merely surrounds a small object
+    (a table patch around a cup) as high as one that is that object.
     """
     if near is None:
         return occupancy.dice_keys(ob.keys, obj.keys)
@@ -52,7 +78,24 @@ def overlap(ob: Observation, obj: MappedObject, near: Optional[np.ndarray],
         return 0.0
     grown = occupancy.dilate_keys(part, tolerance) if tolerance > 0 else part
     shared = int(np.count_nonzero(occupancy.contains(grown, ob.keys)))
-    return min(1.0, 2.0 * shared / (ob.keys.size + part.size))
+    if ob_grown is None:
+        return min(1.0, 2.0 * shared / (ob.keys.size + part.size))
+    shared_part = int(np.count_nonzero(occupancy.contains(ob_grown, part)))
+    return (shared + shared_part) / float(ob.keys.size + part.size)
+
+
+def track_plausible(ob: Observation, obj: MappedObject, cfg: WorldConfig) -> bool:
+    """``size_prior``: True when the object with the observation added would still fit its
+    class (:func:`semantic_mapping.world.prior.union_extent` of the object's box and the
+    view's points, no side longer than ``cfg.max_size(obj.label)``). A track ID that jumped
+    to a neighbouring object of the same class (two chairs side by side) makes an implausibly
+    long union; a view of the other side of the same chair does not."""
+    limit = cfg.max_size(obj.label)
+    if math.isinf(limit):
+        return True
+    # the mapping node's box of the view (8 corners) when it sent one, else its points
+    view = prior.box_corners(ob.record.box) if merge.valid_box(ob.record.box) else ob.points
+    return bool(prior.union_extent(obj.box, view).max() <= limit + prior.EPS)
 
 
 def reidentify(ob: Observation, candidates: Sequence[Candidate],
@@ -64,7 +107,8 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
         candidates: the objects within ``search_radius`` of its centroid (map order); dynamic
             ones are skipped.
         cfg: ``dice_threshold``, ``dice_mode``, ``dice_neighbourhood``, ``dice_tolerance``,
-            ``track_gap`` and ``fuse_fragments`` are used.
+            ``symmetric_dice``, ``cross_label_dice``, ``max_size_ratio``, ``track_gap``,
+            ``size_prior`` and ``fuse_fragments`` are used.
 
     Returns:
         (the ID of the static object the observation belongs to, or None for a new object;
@@ -73,16 +117,26 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
         ``fuse_fragments`` and the match has the observation's label).
 
     With ``track_gap`` > 0, the object whose latest track ID is the observation's (same label,
-    seen at most ``track_gap`` seconds before; the nearest such) is the match: the tracker
-    followed it in the image, also where the new view shares no cells with the old ones (the
-    other side of a chair). Otherwise the static object with the highest Dice above the
-    label-dependent threshold (ties: the nearest).
+    seen at most ``track_gap`` seconds before, the union plausible for the class
+    (:func:`track_plausible`); the nearest such) is the match: the tracker followed it in the
+    image, also where the new view shares no cells with the old ones (the other side of a
+    chair). Otherwise the static object with the highest Dice above the label-dependent
+    threshold (ties: the nearest); another label is compared by the global Dice with
+    ``cross_label_dice: global``, and an object with fewer than 1 / ``max_size_ratio`` of the
+    view's cells is not matched by the Dice.
     """
     if not candidates:
         return None, []
     thr = cfg.dice_threshold
-    near = occupancy.dilate_keys(ob.keys, cfg.dice_neighbourhood) \
-        if cfg.dice_mode == 'local' else None
+    local = cfg.dice_mode == 'local'
+    near = ob_grown = None
+    if local:
+        nbhd, tol = cfg.dice_neighbourhood, cfg.dice_tolerance
+        if cfg.symmetric_dice:
+            ob_grown = occupancy.dilate_keys(ob.keys, tol)
+        # Chebyshev dilations compose: the neighbourhood grows on from the tolerance's
+        near = occupancy.dilate_keys(ob_grown, nbhd - tol) \
+            if ob_grown is not None and nbhd >= tol else occupancy.dilate_keys(ob.keys, nbhd)
     best, best_key, best_label = None, None, ''
     tracked, tracked_d, tracked_label = None, math.inf, ''
     same: List[int] = []
@@ -90,14 +144,20 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
     for obj, d in candidates:
         if obj.dynamic:
             continue
-        if cfg.track_gap > 0 and tid >= 0 and obj.track_id == tid \
-                and obj.label == ob.label and ob.stamp - obj.last_seen <= cfg.track_gap \
-                and d < tracked_d:
+        same_label = obj.label == ob.label
+        if cfg.track_gap > 0 and tid >= 0 and obj.track_id == tid and same_label \
+                and ob.stamp - obj.last_seen <= cfg.track_gap and d < tracked_d \
+                and track_plausible(ob, obj, cfg):
             tracked, tracked_d, tracked_label = obj.id, d, obj.label
-        dice = overlap(ob, obj, near, cfg.dice_tolerance)
-        need = thr if obj.label == ob.label else 2.0 * thr
+        if cfg.max_size_ratio > 0 and ob.keys.size > cfg.max_size_ratio * obj.keys.size:
+            continue
+        if same_label or cfg.cross_label_dice == 'local':
+            dice = overlap(ob, obj, near, cfg.dice_tolerance, ob_grown)
+        else:
+            dice = occupancy.dice_keys(ob.keys, obj.keys)
+        need = thr if same_label else 2.0 * thr
         if dice > need:
-            if obj.label == ob.label:
+            if same_label:
                 same.append(obj.id)
             key = (dice, -d)
             if best_key is None or key > best_key:
@@ -107,6 +167,35 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
     if best is None or not cfg.fuse_fragments or best_label != ob.label:
         return best, []
     return best, [oid for oid in same if oid != best]
+
+
+def fusion_refusal(keep: MappedObject, gone: MappedObject, cfg: WorldConfig) -> Optional[str]:
+    """Why the fragment ``gone`` must not be fused into ``keep`` (which already holds the view
+    that matched both), or None to fuse.
+
+    - ``keep_apart_coobserved``: the two were seen as separate detections in one frame
+      (:attr:`MappedObject.apart`): the detector told them apart, so they are two objects;
+    - ``size_prior``: their union would be longer than the class allows (measured along
+      ``keep``'s box axes over ``gone``'s box corners): one chair is not 2 m long;
+    - ``fuse_requires_contact``: ``gone``'s cells and ``keep``'s (with the view) are not one
+      connected piece of ``dice_cell`` cells (:func:`semantic_mapping.world.support.components`):
+      fragments of one object touch, two chairs with a gap between them do not, even when one
+      view reached both (its two parts are separate there too).
+    """
+    if cfg.keep_apart_coobserved and (gone.id in keep.apart or keep.id in gone.apart):
+        return 'seen apart in one frame'
+    limit = cfg.max_size(keep.label)
+    if not math.isinf(limit) and \
+            prior.union_extent(keep.box, prior.box_corners(gone.box)).max() > limit + prior.EPS:
+        return 'the union would be longer than %g m' % limit
+    if cfg.fuse_requires_contact:
+        cells = np.union1d(keep.keys, gone.keys)
+        lab = support.components(cells)
+        a = lab[np.searchsorted(cells, keep.keys)]
+        b = lab[np.searchsorted(cells, gone.keys)]
+        if np.bincount(a).argmax() != np.bincount(b).argmax():
+            return 'they do not touch'
+    return None
 
 
 def match_dynamic(ob: Observation, candidates: Sequence[Candidate],
