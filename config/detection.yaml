@@ -27,8 +27,11 @@ tracker:                      # ByteTrack (defaults of the paper's reference cod
   class_aware: true           # a track only matches detections of its own class
   track_buffer: 30            # frames a lost track is kept (at frame_rate)
   frame_rate: 30.0            # Hz, scales track_buffer
-ground_truth:                 # backend ground_truth: detector-like imperfections (all 0 = exact)
-  seed: 0                     # seed of the backend's random generator
+ground_truth:                 # backend ground_truth: detector-like imperfections (exact + all 0 = exact)
+  preset: exact               # exact | realistic (the shared model's failures, calibrated on the
+                              # real clip: the parameters below still at their default take the
+                              # preset's values; see README "realistic preset")
+  seed: 0                     # seed of the backend's random generators
   mask_dilation_px: 0         # grow (> 0) or shrink (< 0) every mask, pixels
   boundary_jitter: 0.0        # probability that a mask boundary pixel flips
   miss_prob: 0.0              # probability that an instance is missed in a frame
@@ -39,3 +42,12 @@ ground_truth:                 # backend ground_truth: detector-like imperfection
   score_std: 0.0
   score_min: 0.3
   min_pixels: 1               # drop instances with fewer visible pixels
+  mask_stride: 1              # masks on a grid of cells this many px wide, upsampled (1 = exact)
+  mask_close_cells: 0         # grey closing of the cell grid, cells (gaps <= 2 x cells covered)
+  mask_close_rel: 0.0         # closing radius as a share of the box's shorter side (larger wins)
+  mask_fill_holes: false      # fill background enclosed by the mask at the cell grid
+  misregistration_px: 0.0     # masks shifted against the depth by this many px (seeded direction)
+  score_half_size_px: 0.0     # mean score = score_mean * L / (L + this), L = sqrt(pixels); 0 = off
+  score_object_std: 0.0       # per-object score offset N(0, this), the same in every frame
+  score_view_std: 0.0         # per-object score drift with the view (smooth in box place / size)
+  score_floor: 0.0            # instances scoring below are missed (the detector's conf_threshold)

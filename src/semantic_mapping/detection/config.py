@@ -51,12 +51,74 @@ class TrackerConfig:
             raise ValueError('frame_rate must be > 0 Hz, got %r' % self.frame_rate)
 
 
+#: ``ground_truth.preset`` names: ``exact`` (every imperfection at its own value, by default 0)
+#: and ``realistic`` (:data:`REALISTIC_PRESET`)
+GROUND_TRUTH_PRESETS = ('exact', 'realistic')
+
+#: The ``realistic`` preset: the ground-truth backend made to fail as the shared YOLOv8n-seg
+#: model (int8, 320 px input) fails on real frames. The values and why:
+#:
+#: - ``mask_stride`` 8: YOLOv8-seg's prototypes are 1/4 of the network input, the input is 320
+#:   px for a 640 px image, so one prototype pixel spans 8 x 8 image pixels; the mask is the
+#:   area share per cell, bilinearly upsampled and thresholded at 0.5 (Ultralytics'
+#:   ``retina_masks`` path), cropped to the box.
+#: - ``mask_close_cells`` 1, ``mask_close_rel`` 0.1, ``mask_fill_holes``: a mask head built from
+#:   32 prototypes at that resolution draws no gap of a cell or two and no hole, and resolves a
+#:   shape only to a fraction of the object's size; it covers them (between slats, through a
+#:   backrest, between legs close together). Closing by max(1 cell, 0.1 x the box's shorter
+#:   side) and filling enclosed holes at the cell grid, over background only. 0.1 was chosen
+#:   from 0 / 1 cell / 2 cells / 0.1 by the background share of the chair and table masks on
+#:   the real frames (below).
+#: - ``misregistration_px`` 1.5: colour and depth 1-2 px apart (a calibrated RealSense; the
+#:   direction is drawn from the seed, constant for the run).
+#: - the score model (``score_mean`` x L / (L + ``score_half_size_px``) + ``score_view_std``
+#:   x a smooth per-object function of the view + ``score_std`` x per-frame noise, missed below
+#:   ``score_floor``, the decoder's ``conf_threshold``): the maximum-likelihood fit to the shared
+#:   model on the real clip, the misses included (1438 visible object-frames, 638 missed: s_max
+#:   0.83, L_half 141 px, sigma 0.297); the flicker 0.061 is the measured frame-to-frame change
+#:   of one object's score, the rest of sigma the drift with the view (``score_object_std``
+#:   0: a per-object constant cannot be told from the drift on a clip that sees each object
+#:   from one view).
+#:
+#: Calibration: ``tools/mask_realism --real rk_reg.bag --annotations
+#: data/redkitchen/annotations.json --sim lab.bag --fit`` (redkitchen frames 0-299, depth
+#: registered to colour; the simulator's lab bag, 1200 frames, noise ``realsense``). Share of
+#: mask pixels more than 0.3 m behind the mask's median depth, chair / dining table / cup: real
+#: with the shared model 13.0 / 10.1 / 1.9 %; the presets on the real frames (a ground-truth
+#: instance image from the annotated boxes) exact 0.1 / 7.8 / 0.0 %, realistic 9.9 / 11.5 /
+#: 0.1 %; the lab exact 7.5 / 18.8 / 1.5 %, realistic 12.8 / 22.5 / 2.8 %. Scores (median):
+#: real 0.50 / 0.55 / 0.50, lab realistic 0.47 / 0.50 / 0.39. Visible objects found: real 56 %
+#: (chairs 54, tables 76, cups 86), lab realistic 56 % (56, 54, 54). Score flicker / spread
+#: within / between chains: real 0.061 / 0.110 / 0.134, lab realistic 0.059 / 0.108 / 0.126.
+#: Not modelled: how much of an object is visible (whole small objects are missed more often
+#: than real, slivers of large ones less often), table masks hanging over the chairs under the
+#: table, label confusion and false positives.
+REALISTIC_PRESET = {
+    'mask_stride': 8,
+    'mask_close_cells': 1,
+    'mask_close_rel': 0.1,
+    'mask_fill_holes': True,
+    'misregistration_px': 1.5,
+    'score_mean': 0.83,
+    'score_half_size_px': 141.0,
+    'score_std': 0.061,
+    'score_view_std': 0.29,
+    'score_min': 0.0,
+    'score_floor': 0.25,
+}
+
+
 @dataclasses.dataclass
 class GroundTruthConfig:
-    """Imperfections of the ground-truth backend (all 0 = exact ground truth).
+    """Imperfections of the ground-truth backend (``preset: exact`` with every imperfection at
+    0, the default, is exact ground truth).
 
     Attributes:
-        seed: seed of the backend's random generator (one sequence per node run).
+        preset: ``exact`` (the parameters below as they are) or ``realistic``: every parameter
+            named in :data:`REALISTIC_PRESET` that is still at its default here takes the
+            preset's value (one set to something else keeps it); :meth:`resolved` gives the
+            parameters in force.
+        seed: seed of the backend's random generators (one sequence per node run).
         mask_dilation_px: grow (> 0) or shrink (< 0) every mask by this many pixels.
         boundary_jitter: probability that a pixel on the mask boundary flips (0..1).
         miss_prob: probability that an instance is not detected in a frame (0..1).
@@ -64,11 +126,32 @@ class GroundTruthConfig:
         false_positive_frames: frames a false positive lives (it drifts a little each frame).
         confusion_prob: probability that an instance gets a look-alike class (0..1).
         score_mean, score_std: scores ~ N(mean, std) clipped to [score_min, 1]; std 0 and mean
-            1 give 1.0.
+            1 give 1.0. With the score model (below) ``score_mean`` is the score of a large
+            object and ``score_std`` the frame-to-frame spread.
         score_min: lowest score produced.
         min_pixels: instances with fewer visible pixels are dropped (partial views at the edge).
+        mask_stride: masks computed on a grid of cells this many pixels wide (the area share
+            per cell, bilinearly upsampled, thresholded at 0.5, cropped to the box); 1 = exact.
+        mask_close_cells: grey closing of the cell grid by this many cells (gaps of up to
+            2 x cells cells are covered); 0 = none. Only with ``mask_stride`` > 1.
+        mask_close_rel: closing radius as a share of the box's shorter side (the larger of
+            the two radii applies); 0 = none. Only with ``mask_stride`` > 1.
+        mask_fill_holes: fill background enclosed by the mask at the cell grid. Only with
+            ``mask_stride`` > 1.
+        misregistration_px: the masks are shifted by a constant offset of this length (px,
+            rounded to whole pixels; direction from ``seed``) against the depth; 0 = none.
+        score_half_size_px: score model: the mean score is ``score_mean`` x L / (L + this),
+            L = sqrt(visible pixels) px; 0 = no size effect.
+        score_object_std: score model: each object's score is offset by N(0, this), the same
+            in every frame (seeded by the seed and the instance); 0 = none.
+        score_view_std: score model: each object's score drifts with the view by this much
+            (a smooth random function of the box's place in the image and its size, seeded per
+            object); 0 = none.
+        score_floor: instances scoring below this are missed (the detector's confidence
+            threshold); 0 = none.
     """
 
+    preset: str = 'exact'
     seed: int = 0
     mask_dilation_px: int = 0
     boundary_jitter: float = 0.0
@@ -80,15 +163,46 @@ class GroundTruthConfig:
     score_std: float = 0.0
     score_min: float = 0.3
     min_pixels: int = 1
+    mask_stride: int = 1
+    mask_close_cells: int = 0
+    mask_close_rel: float = 0.0
+    mask_fill_holes: bool = False
+    misregistration_px: float = 0.0
+    score_half_size_px: float = 0.0
+    score_object_std: float = 0.0
+    score_view_std: float = 0.0
+    score_floor: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ('boundary_jitter', 'miss_prob', 'confusion_prob', 'score_mean', 'score_min'):
+        if self.preset not in GROUND_TRUTH_PRESETS:
+            raise ValueError('ground_truth.preset must be one of %s, got %r'
+                             % (', '.join(GROUND_TRUTH_PRESETS), self.preset))
+        for name in ('boundary_jitter', 'miss_prob', 'confusion_prob', 'score_mean', 'score_min',
+                     'score_floor'):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError('ground_truth.%s must be in [0, 1], got %r' % (name, v))
         if self.false_positive_rate < 0 or self.score_std < 0 or self.false_positive_frames < 1:
             raise ValueError('ground_truth: false_positive_rate and score_std must be >= 0, '
                              'false_positive_frames >= 1')
+        if self.mask_stride < 1 or self.mask_close_cells < 0:
+            raise ValueError('ground_truth: mask_stride must be >= 1 and mask_close_cells >= 0')
+        if not (self.misregistration_px >= 0 and self.score_half_size_px >= 0
+                and self.score_object_std >= 0 and self.score_view_std >= 0
+                and self.mask_close_rel >= 0):
+            raise ValueError('ground_truth: misregistration_px, score_half_size_px, '
+                             'score_object_std, score_view_std and mask_close_rel must be >= 0')
+
+    def resolved(self) -> 'GroundTruthConfig':
+        """The parameters in force: for ``preset: realistic`` each parameter of
+        :data:`REALISTIC_PRESET` still at its default takes the preset's value; ``exact``
+        returns the parameters unchanged. The result's ``preset`` is kept (resolving twice
+        changes nothing)."""
+        if self.preset == 'exact':
+            return self
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        return dataclasses.replace(self, **{k: v for k, v in REALISTIC_PRESET.items()
+                                            if getattr(self, k) == defaults[k]})
 
 
 @dataclasses.dataclass
@@ -116,7 +230,8 @@ class DetectionConfig:
         sync_queue_size: ApproximateTimeSynchronizer queue size, messages per topic.
         log_every: log the per-stage timing summary every this many frames (0 = never).
         tracker: ByteTrack parameters.
-        ground_truth: imperfections of the ``ground_truth`` backend (all 0 = exact).
+        ground_truth: imperfections of the ``ground_truth`` backend (``preset: exact`` with all
+            0 = exact; ``preset: realistic`` = the shared model's failures, calibrated).
     """
 
     backend: str = 'onnx'
