@@ -219,11 +219,12 @@ def compare_maps(live_dir: str, offline_dir: str, tolerance: float = 0.3) -> str
     return '\n'.join(lines) + '\n'
 
 
-def run_offline(bag: str, out_dir: str) -> None:
-    """tools/offline_mapper on the same bag with the ground-truth detector."""
-    log('offline_mapper on the same bag (every frame, no master)')
-    bags.run_tool('offline_mapper', ['--bag', bag, '--out', out_dir, '--detector', 'ground_truth'],
-                  timeout=1800, quiet=False)
+def run_offline(bag: str, out_dir: str, preset: str = 'exact') -> None:
+    """tools/offline_mapper on the same bag with the ground-truth detector and its ``preset``
+    (``exact`` masks, or ``realistic``: masks and scores that fail as a real detector's do)."""
+    log('offline_mapper on the same bag (every frame, no master), ground-truth preset %s' % preset)
+    bags.run_tool('offline_mapper', ['--bag', bag, '--out', out_dir, '--detector', 'ground_truth',
+                                     '--preset', preset], timeout=1800, quiet=False)
 
 
 def update_readme(report_md: str, intro: str, appendix: str) -> None:
@@ -305,10 +306,25 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 print(extra)
                 with open(os.path.join(report_dir, 'live_vs_offline.md'), 'w') as f:
                     f.write(extra)
+            # the simulator is kinder than real data (exact masks): the same bag again with the
+            # realistic preset (coarse masks covering background, misregistration, real scores)
+            real_dir = os.path.join(OUT, 'offline_map_realistic')
+            run_offline(bag, real_dir, preset='realistic')
+            print('\n== offline map, realistic ground-truth preset')
+            realistic = evaluate(real_dir, gt_dir, os.path.join(OUT, 'realistic_report'))
+            rpart = ('\n#### Realistic preset (offline_mapper --preset realistic)\n\n'
+                     'Same bag, ground-truth detector with the `realistic` preset (masks at 1/8 '
+                     'resolution with gaps closed, 1.5 px misregistration, scores and misses '
+                     'calibrated on the real clip): at tau = 0.4 mAP %.3f, mLP %.3f (exact '
+                     'masks, live: %.3f, %.3f).\n' % (realistic['mAP'], realistic['mLP'],
+                                                      summary['mAP'], summary['mLP']))
+            print(rpart)
+            extra += rpart
             with open(os.path.join(report_dir, 'demo.json'), 'w') as f:
                 json.dump({'bag': os.path.relpath(bag, ROOT), 'play_rate': rate,
                            'confirmed_objects': n, 'mAP@0.4': summary['mAP'],
-                           'mLP@0.4': summary['mLP']}, f, indent=1)
+                           'mLP@0.4': summary['mLP'], 'realistic_mAP@0.4': realistic['mAP'],
+                           'realistic_mLP@0.4': realistic['mLP']}, f, indent=1)
             if args.update_readme:
                 update_readme(summary['report'],
                               'Lab scene, %g s at %g Hz, noise `realsense`, ground-truth detector, '
