@@ -9,6 +9,15 @@ max_depth: 6.0
 erosion_kernel: 5         # square kernel side (pixels) eroding each mask against depth bleeding; 0/1 = off
 erosion_iterations: 1     # 0 = off
 pixel_stride: 2           # back-project every n-th pixel per direction (1 = all; 2 quarters the work)
+exclusive_masks: true     # a pixel in several detections' masks stays only in the smallest (the cup leaves the table's mask)
+background_gap: 0.2       # an empty depth gap this wide behind the object's depth layer: what lies beyond is background, cut; 0 = off
+background_min_share: 0.25  # the object's depth layer: the nearest holding at least this share of the mask's pixels
+support_cut: true         # cut the horizontal surface the object stands on (floor, table top) and what lies under it
+support_up: [0.0, 0.0, 1.0]  # the world frame's up direction (z-up map, REP 103)
+support_thickness: 0.01   # half-thickness of a horizontal layer (depth noise)
+support_min_share: 0.1    # a horizontal layer holds at least this share of the surface (pixels weighted by depth^2)
+support_min_remaining: 0.2  # cut only when at least this share of the surface lies above the support
+own_surface_classes: [bench, chair, couch, bed, dining table, toilet, laptop, tv]  # their own top/seat is a layer: only a layer below another one is their support
 min_score: 0.0            # skip detections scored below this (NaN/inf scores always)
 max_detections: 100       # map at most this many detections per frame, highest score first; 0 = no limit
 box: minimal              # minimal (Open3D minimal oriented box) | pca | none

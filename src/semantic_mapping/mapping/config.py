@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+from typing import List
 
 from semantic_mapping.cloud import CloudFilterConfig
 
 BOX_MODES = ('minimal', 'pca', 'none')
+
+#: COCO classes whose own shape has a large horizontal surface with more of the object above
+#: it (a table's top with what stands on it, a seat with its back, a laptop's base with its
+#: screen, a monitor's foot with the screen): a single horizontal layer in their observation
+#: may be their own surface.
+OWN_SURFACE_CLASSES = ['bench', 'chair', 'couch', 'bed', 'dining table', 'toilet', 'laptop', 'tv']
 
 
 @dataclasses.dataclass
@@ -30,6 +38,29 @@ class MappingConfig:
             projection and voxelization work and loses only voxels that few pixels reached
             (boundaries, thin parts): 6-18 % fewer per object in bench/bench_mapping.py, which
             later frames fill in the world model; frames ~1.6x faster there.
+        exclusive_masks: a pixel covered by the masks of several detections of one frame
+            stays only in the smallest of them
+            (:func:`~semantic_mapping.mapping.masks.exclusive_masks`: the cup's pixels leave
+            the table's coarse mask), unless they overlap so much that they are one object
+            with two labels.
+        background_gap: an empty depth interval at least this wide (metres) behind the
+            object's depth layer separates the object from background seen through or past it
+            (the wall behind a chair's backrest), which is cut
+            (:func:`~semantic_mapping.mapping.isolate.background_cut`); 0 turns it off.
+        background_min_share: the object's depth layer is the nearest one holding at least
+            this share (0..1) of the mask's pixels with depth.
+        support_cut: cut the horizontal surface the object stands on (floor, table top) and
+            what lies under it (:func:`~semantic_mapping.mapping.isolate.support_cut`).
+        support_up: the world frame's up direction (3 values; z-up maps, REP 103); also the
+            vertical of the background cut's footprint test.
+        support_thickness: half-thickness of a horizontal layer, metres (depth noise).
+        support_min_share: a horizontal layer holds at least this share (0..1) of the
+            observation's surface (its pixels weighted by depth squared).
+        support_min_remaining: the support is cut only when at least this share (0..1) of the
+            surface lies above it.
+        own_surface_classes: labels of objects with a horizontal surface of their own (see
+            :data:`OWN_SURFACE_CLASSES`); in theirs only a layer with another layer above it
+            is taken for the support.
         min_score: detections with a lower score are skipped (counted); NaN/inf scores always.
         max_detections: at most this many detections of one frame are mapped, the
             highest-scored (a runaway detector must not stall the node); 0 = no limit.
@@ -53,6 +84,16 @@ class MappingConfig:
     erosion_kernel: int = 5
     erosion_iterations: int = 1
     pixel_stride: int = 2
+    exclusive_masks: bool = True
+    background_gap: float = 0.2
+    background_min_share: float = 0.25
+    support_cut: bool = True
+    support_up: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 1.0])
+    support_thickness: float = 0.01
+    support_min_share: float = 0.1
+    support_min_remaining: float = 0.2
+    own_surface_classes: List[str] = dataclasses.field(
+        default_factory=lambda: list(OWN_SURFACE_CLASSES))
     min_score: float = 0.0
     max_detections: int = 100
     box: str = 'minimal'
@@ -78,6 +119,20 @@ class MappingConfig:
                              '%r and %r' % (self.erosion_kernel, self.erosion_iterations))
         if self.pixel_stride < 1:
             raise ValueError('pixel_stride must be >= 1, got %r' % self.pixel_stride)
+        if not self.background_gap >= 0.0:
+            raise ValueError('background_gap must be >= 0 metres (0 = off), got %r'
+                             % self.background_gap)
+        for name in ('background_min_share', 'support_min_share', 'support_min_remaining'):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError('%s must be a share in [0, 1], got %r'
+                                 % (name, getattr(self, name)))
+        if len(self.support_up) != 3 or not all(math.isfinite(v) for v in self.support_up) \
+                or not any(v != 0.0 for v in self.support_up):
+            raise ValueError('support_up must be 3 finite values, not all 0, got %r'
+                             % (self.support_up,))
+        if not self.support_thickness > 0.0:
+            raise ValueError('support_thickness must be > 0 metres, got %r'
+                             % self.support_thickness)
         if self.max_detections < 0:
             raise ValueError('max_detections must be >= 0 (0 = no limit), got %r'
                              % self.max_detections)

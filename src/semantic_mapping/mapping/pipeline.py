@@ -12,8 +12,9 @@ from semantic_mapping.cloud import STAGES, clean_cloud, oriented_box, pca_box
 from semantic_mapping.geometry import CameraIntrinsics
 from semantic_mapping.mapping.config import MappingConfig
 from semantic_mapping.mapping.depth import decode_depth
-from semantic_mapping.mapping.masks import erode_mask
-from semantic_mapping.mapping.projection import project_masked
+from semantic_mapping.mapping.isolate import background_cut, support_cut, under_footprint
+from semantic_mapping.mapping.masks import erode_mask, exclusive_masks
+from semantic_mapping.mapping.projection import project_masked, transform_points
 from semantic_mapping.timing import StageStats
 from semantic_mapping.types import DetectionFrame, Instance, ObjectRecord, OrientedBox
 
@@ -29,9 +30,14 @@ class InstanceResult:
 
     Attributes:
         obj: the object, or None when it was dropped.
-        counts: points after each stage: ``mask`` (mask pixels), ``eroded`` (after erosion),
-            ``projected`` (with valid depth), then :data:`semantic_mapping.cloud.STAGES`
-            after ``input`` (``finite``, ``voxel``, ``sor``, ``ror``).
+        counts: points after each stage: ``mask`` (mask pixels), ``exclusive`` (pixels not
+            left to a smaller detection's mask; when ``exclusive_masks`` and the frame has
+            several detections), ``eroded`` (after erosion), ``projected`` (with valid
+            depth), ``background`` (after the background cut; when ``background_gap`` > 0),
+            ``support`` (after the support cut and the second background cut; when
+            ``support_cut``), then
+            :data:`semantic_mapping.cloud.STAGES` after ``input`` (``finite``, ``voxel``,
+            ``sor``, ``ror``).
         reason: why it was dropped, '' if kept: ``low_score`` (below ``min_score``),
             ``bad_score`` (NaN or infinite score), ``too_many`` (beyond ``max_detections``
             in the frame), ``too_few_points`` (fewer than ``cloud.min_points`` left).
@@ -109,12 +115,34 @@ def _box(points: np.ndarray, mode: str) -> OrientedBox:
     return OrientedBox.empty()
 
 
+def _cut_background(pts: np.ndarray, z: np.ndarray, T_world_camera: np.ndarray,
+                    cfg: MappingConfig) -> Tuple[np.ndarray, np.ndarray]:
+    """World points (N, 3) and their camera depths (N,) without the background behind the
+    object's depth layer, except what lies under the object's footprint (grown by half a
+    gap)."""
+    keep = background_cut(z, cfg.background_gap, cfg.background_min_share)
+    if keep.all():
+        return pts, z
+    keep |= under_footprint(pts, keep, cfg.support_up, np.asarray(T_world_camera)[:3, 2],
+                            0.5 * cfg.background_gap)
+    return pts[keep], z[keep]
+
+
 def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
                  T_world_camera: np.ndarray, cfg: MappingConfig, stamp: float = 0.0,
-                 stats: Optional[StageStats] = None) -> InstanceResult:
+                 stats: Optional[StageStats] = None,
+                 mask: Optional[np.ndarray] = None) -> InstanceResult:
     """One detection -> one cleaned world-frame object (or the reason it was dropped).
 
-    The box and mask are assumed to fit the depth image (see :func:`check_frame`).
+    Erode the mask, back-project its strided pixels with valid depth, transform them to the
+    world frame, cut the background behind the object's depth layer (``background_gap``;
+    what lies under the object's footprint stays), cut the support the object stands on
+    (``support_cut``; pixels weighted by depth squared: area shares) and, when that cut
+    something, the background again (the support may have bridged the depth gap to it),
+    voxel-downsample, remove statistical and radius outliers, fit the box. Every step keeps
+    the points' order (row-major pixel order, then Open3D's voxel order), so the same input
+    gives the same object. The box and mask are assumed to fit the depth image (see
+    :func:`check_frame`).
 
     Args:
         inst: the detection (its mask is cropped to its box).
@@ -124,11 +152,18 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
         cfg: mapping parameters.
         stamp: image time, seconds (the object's stamp, first_seen and last_seen).
         stats: optional; stages ``project`` and ``filter`` are timed into it.
+        mask: (h, w) bool, the pixels to map instead of ``inst.mask`` (:func:`map_frame`
+            passes the frame's exclusive masks); counted as ``exclusive``.
     """
     stats = stats if stats is not None else StageStats()
     counts: Dict[str, int] = {}
-    mask = np.asarray(inst.mask, dtype=bool)
-    counts['mask'] = int(np.count_nonzero(mask))
+    own = np.asarray(inst.mask, dtype=bool)
+    counts['mask'] = int(np.count_nonzero(own))
+    if mask is None:
+        mask = own
+    else:
+        mask = np.asarray(mask, dtype=bool)
+        counts['exclusive'] = int(np.count_nonzero(mask))
     if not math.isfinite(inst.score):
         return InstanceResult(None, counts, 'bad_score')
     if inst.score < cfg.min_score:
@@ -138,8 +173,24 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
         mask = erode_mask(mask, cfg.erosion_kernel, cfg.erosion_iterations)
         counts['eroded'] = int(np.count_nonzero(mask))
         pts = project_masked(depth[y:y + h, x:x + w], mask, intr, (x, y), cfg.pixel_stride,
-                             cfg.depth_scale, cfg.min_depth, cfg.max_depth, T_world_camera)
+                             cfg.depth_scale, cfg.min_depth, cfg.max_depth)
         counts['projected'] = int(pts.shape[0])
+        z = pts[:, 2]
+        pts = transform_points(pts, T_world_camera)
+        if cfg.background_gap > 0.0:
+            pts, z = _cut_background(pts, z, T_world_camera, cfg)
+            counts['background'] = int(pts.shape[0])
+        if cfg.support_cut:
+            keep = support_cut(pts, z * z, cfg.support_up, cfg.support_thickness,
+                               cfg.support_min_share, cfg.support_min_remaining,
+                               inst.label in cfg.own_surface_classes)
+            if not keep.all():
+                pts, z = pts[keep], z[keep]
+                if cfg.background_gap > 0.0:
+                    # the support may have joined the object to what stands behind it (the
+                    # floor running from a chair's legs to the wall): the gap shows now
+                    pts, z = _cut_background(pts, z, T_world_camera, cfg)
+            counts['support'] = int(pts.shape[0])
     with stats.time('filter'):
         pts, stage_counts = clean_cloud(pts, cfg.cloud)
     counts.update((k, stage_counts[k]) for k in STAGES[1:])
@@ -165,9 +216,11 @@ def map_frame(frame: DetectionFrame, T_world_camera: np.ndarray, cfg: MappingCon
     """Every detection of a frame -> world-frame objects (thesis 5.3: one result per frame).
 
     With more than ``cfg.max_detections`` detections only the highest-scored ones are mapped
-    (the others get reason ``too_many``). The result's ``warnings`` say when the frame was
-    mapped but its input looks wrong: too many detections, or no valid depth under any
-    detection (all 0/NaN/inf or outside [min_depth, max_depth]).
+    (the others get reason ``too_many``). With ``cfg.exclusive_masks`` a pixel in the masks of
+    several mapped detections is mapped only with the smallest of them
+    (:func:`~semantic_mapping.mapping.masks.exclusive_masks`). The result's ``warnings`` say
+    when the frame was mapped but its input looks wrong: too many detections, or no valid
+    depth under any detection (all 0/NaN/inf or outside [min_depth, max_depth]).
 
     Args:
         frame: detections, depth and intrinsics of one colour image.
@@ -193,6 +246,14 @@ def map_frame(frame: DetectionFrame, T_world_camera: np.ndarray, cfg: MappingCon
         warnings.append(('too_many', '%d detections in one frame, more than max_detections = %d: '
                          'mapped the %d highest-scored, skipped %d (raise max_detections, or '
                          "check the detector's score threshold and NMS)" % (n, cap, cap, n - cap)))
+    masks: List[Optional[np.ndarray]] = [None] * len(instances)
+    if cfg.exclusive_masks:
+        mapped = [j for j, inst in enumerate(instances) if j not in skip
+                  and math.isfinite(inst.score) and inst.score >= cfg.min_score]
+        if len(mapped) > 1:
+            for j, m in zip(mapped, exclusive_masks([instances[j].box for j in mapped],
+                                                    [instances[j].mask for j in mapped])):
+                masks[j] = m
     results = []
     for j, inst in enumerate(instances):
         if j in skip:
@@ -200,7 +261,7 @@ def map_frame(frame: DetectionFrame, T_world_camera: np.ndarray, cfg: MappingCon
                                           'too_many'))
         else:
             results.append(map_instance(inst, frame.depth, frame.intrinsics, T, cfg, frame.stamp,
-                                        stats))
+                                        stats, masks[j]))
     tried = [r for r in results if 'projected' in r.counts]
     if tried and all(r.counts['projected'] == 0 for r in tried) \
             and any(r.counts.get('eroded', 0) > 0 for r in tried):

@@ -29,6 +29,17 @@ def backproject_pixels(u: np.ndarray, v: np.ndarray, z: np.ndarray,
     return out
 
 
+def transform_points(points: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """``points`` (N, 3) float32 metres mapped by the 4x4 rigid transform ``T`` (in float32, as
+    the back-projection); (N, 3) float32, order kept."""
+    pts = np.asarray(points, dtype=np.float32)
+    if not pts.shape[0]:
+        return pts
+    T = np.asarray(T, dtype=np.float64)
+    return (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
+        np.float32, copy=False)
+
+
 def backproject(depth_m: np.ndarray, mask: Optional[np.ndarray], intr: CameraIntrinsics,
                 offset: Tuple[int, int] = (0, 0), stride: int = 1,
                 T_world_camera: Optional[np.ndarray] = None) -> np.ndarray:
@@ -58,10 +69,8 @@ def backproject(depth_m: np.ndarray, mask: Optional[np.ndarray], intr: CameraInt
     rows, cols = np.nonzero(valid)
     pts = backproject_pixels(cols * stride + offset[0], rows * stride + offset[1],
                              z[rows, cols], intr)
-    if T_world_camera is not None and pts.shape[0]:
-        T = np.asarray(T_world_camera, dtype=np.float64)
-        pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
-            np.float32, copy=False)
+    if T_world_camera is not None:
+        pts = transform_points(pts, T_world_camera)
     return pts
 
 
@@ -115,8 +124,6 @@ def project_masked(depth: np.ndarray, mask: np.ndarray, intr: CameraIntrinsics,
     if not valid.all():
         rows, cols, z = rows[valid], cols[valid], z[valid]
     pts = backproject_pixels(cols * stride + offset[0], rows * stride + offset[1], z, intr)
-    if T_world_camera is not None and pts.shape[0]:
-        T = np.asarray(T_world_camera, dtype=np.float64)
-        pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
-            np.float32, copy=False)
+    if T_world_camera is not None:
+        pts = transform_points(pts, T_world_camera)
     return pts

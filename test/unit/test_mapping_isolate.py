@@ -1,0 +1,414 @@
+"""Observations that hold only the object: background cut, support cut, exclusive masks.
+
+The scenes are ray-cast boxes in a z-up world seen by a pinhole camera, so every depth is
+exact and every pixel's surface is known: a detection's exact mask is the pixels of its boxes;
+its coarse mask (what a mask head at low resolution gives) closes the gaps and grows by a few
+pixels, covering the background through and around it.
+"""
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from semantic_mapping.config import ConfigError, config_from_dict
+from semantic_mapping.geometry import CameraIntrinsics, make_transform
+from semantic_mapping.mapping import MappingConfig, map_frame, map_instance
+from semantic_mapping.mapping.isolate import background_cut, support_cut
+from semantic_mapping.mapping.masks import DUPLICATE_OVERLAP, exclusive_masks
+from semantic_mapping.types import DetectionFrame, Instance
+
+INTR = CameraIntrinsics(fx=290.0, fy=290.0, cx=159.5, cy=119.5, width=320, height=240)
+UP = (0.0, 0.0, 1.0)
+
+
+def camera(position, pitch_deg):
+    """T_world_camera of a camera at ``position`` looking along +x, pitched down."""
+    p = np.radians(pitch_deg)
+    forward = np.array([np.cos(p), 0.0, -np.sin(p)])
+    right = np.array([0.0, -1.0, 0.0])
+    down = np.cross(forward, right)
+    return make_transform(np.stack([right, down, forward], axis=1), position)
+
+
+def render(boxes, T, intr=INTR):
+    """Ray-cast axis-aligned boxes ``[(lo, hi), ...]`` (world, metres): (depth float32 metres,
+    0 where nothing is hit; index of the box hit, -1 for none)."""
+    v, u = np.mgrid[0:intr.height, 0:intr.width].astype(np.float64)
+    d_cam = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], -1)
+    d = d_cam @ T[:3, :3].T                      # world direction per unit of optical depth
+    o = T[:3, 3]
+    best = np.full(u.shape, np.inf)
+    label = np.full(u.shape, -1)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        for i, (lo, hi) in enumerate(boxes):
+            t0 = (np.asarray(lo, float) - o) / d
+            t1 = (np.asarray(hi, float) - o) / d
+            near = np.nanmax(np.minimum(t0, t1), axis=-1)
+            far = np.nanmin(np.maximum(t0, t1), axis=-1)
+            hit = (near <= far) & (near > 0.0) & (near < best)
+            best[hit] = near[hit]
+            label[hit] = i
+    depth = np.where(np.isfinite(best), best, 0.0).astype(np.float32)
+    return depth, label
+
+
+def instance(label_img, ids, label, coarse=0, track_id=1, class_id=0):
+    """A detection of the boxes ``ids``: the exact mask, or with ``coarse`` > 0 the mask closed
+    and dilated by ``coarse`` pixels (a low-resolution mask head)."""
+    m = np.isin(label_img, list(ids)).astype(np.uint8)
+    if coarse:
+        k = np.ones((2 * coarse + 1, 2 * coarse + 1), np.uint8)
+        m = cv2.dilate(cv2.morphologyEx(m, cv2.MORPH_CLOSE, k), k)
+    ys, xs = np.nonzero(m)
+    x, y = int(xs.min()), int(ys.min())
+    w, h = int(xs.max()) - x + 1, int(ys.max()) - y + 1
+    return Instance(class_id=class_id, label=label, score=0.9, box=(x, y, w, h),
+                    mask=m[y:y + h, x:x + w].astype(bool), track_id=track_id)
+
+
+def cfg(**kw):
+    kw.setdefault('tf_timeout', 0.0)
+    return MappingConfig(**kw)
+
+
+OFF = dict(background_gap=0.0, support_cut=False, exclusive_masks=False)
+
+FLOOR = ((-1.0, -3.0, -0.05), (6.0, 3.0, 0.0))
+
+
+def chair_boxes(x0=1.8, y0=-0.2):
+    """Seat 0.4 x 0.4 at 0.42-0.46 m, four legs, a backrest of two posts and two rails (the
+    wall shows between them)."""
+    s = 0.4
+    boxes = [((x0, y0, 0.42), (x0 + s, y0 + s, 0.46))]
+    for dx in (0.0, s - 0.03):
+        for dy in (0.0, s - 0.03):
+            boxes.append(((x0 + dx, y0 + dy, 0.0), (x0 + dx + 0.03, y0 + dy + 0.03, 0.42)))
+    xb = x0 + s - 0.04
+    boxes += [((xb, y0, 0.46), (xb + 0.04, y0 + 0.04, 0.95)),
+              ((xb, y0 + s - 0.04, 0.46), (xb + 0.04, y0 + s, 0.95)),
+              ((xb, y0, 0.62), (xb + 0.04, y0 + s, 0.66)),
+              ((xb, y0, 0.88), (xb + 0.04, y0 + s, 0.95))]
+    return boxes
+
+
+# --------------------------------------------------------------------------- crafted scenes
+
+def test_chair_in_front_of_a_wall_loses_the_wall_and_the_floor():
+    wall = ((3.0, -3.0, 0.0), (3.1, 3.0, 2.5))
+    chair = chair_boxes()
+    boxes = [FLOOR, wall] + chair
+    T = camera((0.0, 0.0, 1.2), 22.0)
+    depth, label = render(boxes, T)
+    ids = range(2, len(boxes))
+    inst = instance(label, ids, 'chair', coarse=5)
+    assert np.isin(label[inst.box[1]:inst.box[1] + inst.box[3],
+                         inst.box[0]:inst.box[0] + inst.box[2]][inst.mask], [0, 1]).mean() > 0.15
+    raw = map_instance(inst, depth, INTR, T, cfg(**OFF)).obj.points
+    assert (raw[:, 0] > 2.9).sum() > 20 and (raw[:, 2] < 0.01).sum() > 20  # wall and floor in
+    r = map_instance(inst, depth, INTR, T, cfg())
+    pts = r.obj.points
+    # the floor runs from the legs to the wall without a depth gap: the support cut takes the
+    # floor, then the wall stands behind a gap and goes
+    assert r.counts['support'] < r.counts['background'] <= r.counts['projected']
+    assert not (pts[:, 0] > 2.9).any()                                # no wall
+    assert pts[:, 2].min() > 0.005                                    # no floor
+    exact = map_instance(instance(label, ids, 'chair'), depth, INTR, T, cfg(**OFF)).obj.points
+    chair_lo, chair_hi = np.array([1.8, -0.2, 0.0]), np.array([2.2, 0.2, 0.95])
+    inside = np.all((pts >= chair_lo - 0.03) & (pts <= chair_hi + 0.03), axis=1)
+    assert inside.all()
+    # the chair itself is kept: its seat, its backrest, most of its legs
+    assert pts.shape[0] >= 0.8 * exact.shape[0]
+    assert pts[:, 2].max() > 0.9 and ((pts[:, 2] > 0.40) & (pts[:, 2] < 0.48)).sum() > 10
+    assert ((pts[:, 2] > 0.05) & (pts[:, 2] < 0.4)).sum() >= 4
+
+
+def test_cup_on_a_table_loses_the_table_top_and_keeps_the_cup():
+    top = ((1.0, -0.5, 0.72), (2.0, 0.5, 0.75))
+    legs = [((x, y, 0.0), (x + 0.05, y + 0.05, 0.72)) for x in (1.0, 1.95) for y in (-0.5, 0.45)]
+    cup = ((1.30, -0.04, 0.75), (1.38, 0.04, 0.85))
+    boxes = [FLOOR, top] + legs + [cup]
+    T = camera((0.55, 0.0, 1.25), 40.0)
+    depth, label = render(boxes, T)
+    inst = instance(label, [len(boxes) - 1], 'cup', coarse=6)
+    raw = map_instance(inst, depth, INTR, T, cfg(**OFF)).obj
+    assert (raw.points[:, 2] < 0.751).sum() > 10 and max(raw.box.extent) > 0.2  # table top in
+    r = map_instance(inst, depth, INTR, T, cfg())
+    pts = r.obj.points
+    assert pts[:, 2].min() > 0.755                                    # no table top
+    assert np.sort(r.obj.box.extent)[-1] < 0.14                       # the cup's size
+    exact = map_instance(instance(label, [len(boxes) - 1], 'cup'), depth, INTR, T,
+                         cfg(**OFF)).obj.points
+    assert pts.shape[0] >= 0.6 * exact.shape[0]                       # the cup is kept
+    assert pts[:, 2].max() > 0.84
+
+
+def test_table_keeps_its_top_and_loses_the_floor():
+    """A dining table IS a horizontal layer: its own top stays, the floor under it goes."""
+    top = ((1.6, -0.6, 0.72), (2.8, 0.6, 0.75))
+    legs = [((x, y, 0.0), (x + 0.05, y + 0.05, 0.72)) for x in (1.6, 2.75) for y in (-0.6, 0.55)]
+    boxes = [FLOOR, top] + legs
+    T = camera((0.0, 0.0, 1.5), 30.0)
+    depth, label = render(boxes, T)
+    ids = range(1, len(boxes))
+    inst = instance(label, ids, 'dining table', coarse=5)
+    raw = map_instance(inst, depth, INTR, T, cfg(**OFF)).obj.points
+    assert (raw[:, 2] < 0.01).sum() > 20
+    pts = map_instance(inst, depth, INTR, T, cfg()).obj.points
+    assert pts[:, 2].min() > 0.005
+    def on_top(p):
+        return int((np.abs(p[:, 2] - 0.75) < 0.005).sum())
+
+    assert on_top(pts) >= 0.9 * on_top(raw) > 90
+    # the same table seen alone (exact mask, no floor): one layer, which is its own top
+    exact = instance(label, ids, 'dining table')
+    kept = map_instance(exact, depth, INTR, T, cfg())
+    assert kept.counts['support'] == kept.counts['background'] == kept.counts['projected']
+
+
+@pytest.mark.parametrize('label,boxes,T', [
+    # a thin pole and a large couch-sized block seen obliquely (1.5 m of depth), nothing behind
+    ('bottle', [((1.5, -0.025, 0.0), (1.55, 0.025, 1.0))], camera((0.0, 0.0, 1.0), 15.0)),
+    ('couch', [((1.2, -1.0, 0.0), (3.0, 1.0, 0.8))], camera((0.0, 1.2, 1.6), 30.0)),
+    ('dining table', [((1.2, -0.8, 0.7), (3.5, 0.8, 0.75))], camera((0.0, 0.0, 1.6), 30.0)),
+])
+def test_objects_with_nothing_behind_them_are_kept_whole(label, boxes, T):
+    depth, lab = render(boxes, T)
+    inst = instance(lab, [0], label)
+    r = map_instance(inst, depth, INTR, T, cfg())
+    off = map_instance(inst, depth, INTR, T, cfg(**OFF))
+    assert r.counts['projected'] > 100
+    assert r.counts['background'] == r.counts['support'] == r.counts['projected']
+    np.testing.assert_array_equal(r.obj.points, off.obj.points)
+
+
+def test_a_box_on_the_floor_with_an_exact_mask_keeps_all_its_points():
+    boxes = [FLOOR, ((1.8, -0.3, 0.0), (2.2, 0.3, 0.5))]
+    T = camera((0.0, 0.3, 1.3), 25.0)
+    depth, label = render(boxes, T)
+    for name in ('suitcase', 'chair'):
+        inst = instance(label, [1], name)
+        r = map_instance(inst, depth, INTR, T, cfg())
+        assert r.counts['support'] == r.counts['background'] == r.counts['projected'] > 100
+
+
+def test_backrest_in_front_of_a_wall_background_cut_alone():
+    """No floor in view: the wall seen through and around the backrest lies behind a gap."""
+    wall = ((3.0, -3.0, -1.0), (3.1, 3.0, 2.5))
+    back = chair_boxes()[-4:]
+    boxes = [wall] + back
+    T = camera((0.0, 0.0, 0.75), 0.0)
+    depth, label = render(boxes, T)
+    inst = instance(label, range(1, len(boxes)), 'chair', coarse=5)
+    r = map_instance(inst, depth, INTR, T, cfg(support_cut=False))
+    assert 'support' not in r.counts
+    assert r.counts['background'] < 0.9 * r.counts['projected']
+    assert not (r.obj.points[:, 0] > 2.9).any()
+    off = map_instance(inst, depth, INTR, T, cfg(**OFF))
+    assert (off.obj.points[:, 0] > 2.9).sum() > 20
+
+
+def test_the_steps_are_deterministic_and_switch_off():
+    wall = ((3.0, -3.0, 0.0), (3.1, 3.0, 2.5))
+    boxes = [FLOOR, wall] + chair_boxes()
+    T = camera((0.0, 0.0, 1.2), 22.0)
+    depth, label = render(boxes, T)
+    inst = instance(label, range(2, len(boxes)), 'chair', coarse=5)
+    a = map_instance(inst, depth, INTR, T, cfg())
+    b = map_instance(inst, depth, INTR, T, cfg())
+    np.testing.assert_array_equal(a.obj.points, b.obj.points)
+    off = map_instance(inst, depth, INTR, T, cfg(**OFF))
+    assert 'background' not in off.counts and 'support' not in off.counts
+    assert 'exclusive' not in off.counts
+    only_support = map_instance(inst, depth, INTR, T, cfg(background_gap=0.0))
+    assert 'background' not in only_support.counts
+    assert only_support.counts['support'] < only_support.counts['projected']
+
+
+# ------------------------------------------------------------------------------ background
+
+def test_background_cut_drops_the_layer_behind_the_gap_only():
+    z = np.r_[np.linspace(1.0, 1.6, 600), np.linspace(2.5, 2.8, 200)].astype(np.float32)
+    keep = background_cut(z, 0.2, 0.25)
+    assert keep[:600].all() and not keep[600:].any()
+    # the same with the order mixed: a mask, not a sort
+    perm = np.random.default_rng(0).permutation(z.size)
+    np.testing.assert_array_equal(background_cut(z[perm], 0.2, 0.25), keep[perm])
+
+
+def test_background_cut_flying_pixels_do_not_bridge_the_gap():
+    near = np.linspace(1.0, 1.5, 3000)
+    flying = np.linspace(1.55, 2.45, 6)                  # 6 mixed pixels across the gap
+    far = np.linspace(2.5, 2.7, 1000)
+    keep = background_cut(np.r_[near, flying, far], 0.2, 0.25)
+    assert keep[:3000].all() and not keep[3006:].any()
+
+
+def test_background_cut_keeps_continuous_depth_and_what_is_in_front():
+    ramp = np.linspace(0.8, 2.3, 5000)                   # a table top seen obliquely
+    assert background_cut(ramp, 0.2, 0.25).all()
+    # a small layer in front (10 %) is kept; the object is the next, dominant layer
+    z = np.r_[np.full(100, 0.9), np.linspace(1.5, 1.7, 900), np.full(300, 2.6)]
+    keep = background_cut(z, 0.2, 0.25)
+    assert keep[:1000].all() and not keep[1000:].any()
+    # the object's layer is the nearest that holds min_share; a larger one behind is cut
+    z = np.r_[np.linspace(1.5, 1.7, 400), np.full(600, 2.6)]
+    assert background_cut(z, 0.2, 0.25).sum() == 400
+
+
+def test_background_cut_edge_cases():
+    assert background_cut(np.zeros(0, np.float32), 0.2, 0.25).shape == (0,)
+    z = np.r_[np.full(10, 1.0), np.full(10, 3.0)]
+    assert background_cut(z, 0.0, 0.25).all()            # off
+    assert background_cut(np.full(50, 2.0), 0.2, 0.25).all()
+    few = np.array([1.0, 1.1, 2.5, 2.6])                 # every bin sparse: no layer
+    assert background_cut(few, 0.2, 0.25).all()
+
+
+# --------------------------------------------------------------------------------- support
+
+def grid(x0, x1, y0, y1, z, step=0.01):
+    xs, ys = np.meshgrid(np.arange(x0, x1, step), np.arange(y0, y1, step))
+    return np.c_[xs.ravel(), ys.ravel(), np.full(xs.size, z)]
+
+
+def wall(x, y0, y1, z0, z1, step=0.01):
+    ys, zs = np.meshgrid(np.arange(y0, y1, step), np.arange(z0, z1, step))
+    return np.c_[np.full(ys.size, x), ys.ravel(), zs.ravel()]
+
+
+def block(x0=0.4, x1=0.6, height=0.5):
+    """A block's four sides and top (1 cm grid)."""
+    sides = [wall(x, x0, x1, 0.0, height) for x in (x0, x1)]
+    sides += [s[:, [1, 0, 2]] for s in sides]
+    return np.concatenate(sides + [grid(x0, x1, x0, x1, height)])
+
+
+def test_support_cut_floor_under_a_block():
+    floor = grid(0.25, 0.75, 0.25, 0.75, 0.0)
+    box = block()
+    pts = np.r_[floor, box]
+    keep = support_cut(pts, None, UP, 0.01, 0.1, 0.2, False)
+    assert not keep[:len(floor)].any()
+    assert keep[len(floor):].mean() > 0.9 and (pts[keep, 2] > 0.01).all()
+    assert support_cut(pts, None, UP, 0.01, 0.1, 0.2, True).all()    # own surface: one layer
+
+
+def test_support_cut_keeps_a_single_layer_and_flat_objects():
+    book = grid(0.0, 0.3, 0.0, 0.2, 0.8)
+    assert support_cut(book, None, UP, 0.01, 0.1, 0.2, False).all()
+    # a table top with legs (own surface): one layer, which is its own
+    top = grid(0.0, 1.0, 0.0, 0.6, 0.75)
+    legs = np.r_[wall(0.0, 0.0, 0.05, 0.0, 0.75), wall(0.95, 0.0, 0.05, 0.0, 0.75)]
+    table = np.r_[legs, top]
+    assert support_cut(table, None, UP, 0.01, 0.1, 0.2, True).all()
+    # the same table over its floor: the floor (the lower of two layers) goes, the top stays
+    floor = grid(-0.2, 1.2, -0.2, 0.8, 0.0)
+    keep = support_cut(np.r_[floor, table], None, UP, 0.01, 0.05, 0.2, True)
+    assert not keep[:len(floor)].any() and keep[-len(top):].all()
+
+
+def test_support_cut_vertical_surfaces_and_lines_are_no_layer():
+    plane = wall(1.0, -0.3, 0.3, 0.0, 0.8)
+    assert support_cut(plane, None, UP, 0.01, 0.1, 0.2, False).all()
+    # depth quantization: the same wall as horizontal lines 4 cm apart (dense rows)
+    lines = np.concatenate([wall(1.0, -0.3, 0.3, z, z + 0.001, step=0.002)
+                            for z in np.arange(0, 0.8, 0.04)])
+    assert support_cut(lines, None, UP, 0.01, 0.02, 0.2, False).all()
+
+
+def test_support_cut_footprint_rule():
+    """A strip of table top behind a cup's base is no peak (the cup's own base is as dense) but
+    reaches far beyond the cup's footprint: cut for a cup, not for an own-surface class."""
+    zs = np.arange(0.0, 0.1, 0.002)
+    cup = np.concatenate([np.c_[np.full(zs.size, 0.04 * np.cos(a)),
+                                np.full(zs.size, 0.04 * np.sin(a)), zs]
+                          for a in np.linspace(-np.pi / 2, np.pi / 2, 40)])
+    strip = grid(0.05, 0.09, -0.25, 0.25, 0.0, step=0.004)
+    pts = np.r_[strip, cup]
+    keep = support_cut(pts, None, UP, 0.01, 0.1, 0.2, False)
+    assert not keep[:len(strip)].any() and keep[len(strip):].mean() > 0.8
+    assert support_cut(pts, None, UP, 0.01, 0.1, 0.2, True).all()
+
+
+def test_support_cut_follows_the_up_vector_and_weights():
+    floor = grid(0.25, 0.75, 0.25, 0.75, 0.0)
+    box = block()
+    pts = np.r_[floor, box]
+    y_up = pts[:, [0, 2, 1]]                             # the same scene in a y-up frame
+    np.testing.assert_array_equal(support_cut(y_up, None, (0, 1, 0), 0.01, 0.1, 0.2, False),
+                                  support_cut(pts, None, UP, 0.01, 0.1, 0.2, False))
+    # weights are shares: a floor that weighs almost nothing is no support
+    w = np.r_[np.full(len(floor), 1e-4), np.ones(len(box))]
+    assert support_cut(pts, w, UP, 0.01, 0.1, 0.2, False).all()
+
+
+def test_support_cut_edge_cases():
+    assert support_cut(np.zeros((0, 3)), None, UP, 0.01, 0.1, 0.2, False).shape == (0,)
+    assert support_cut(np.ones((2, 3)), None, UP, 0.01, 0.1, 0.2, False).all()
+    pts = np.r_[grid(0.0, 1.0, 0.0, 1.0, 0.0), wall(0.5, 0.4, 0.6, 0.0, 0.5)]
+    assert support_cut(pts, None, UP, 0.0, 0.1, 0.2, False).all()     # thickness 0: off
+    assert support_cut(pts, np.zeros(len(pts)), UP, 0.01, 0.1, 0.2, False).all()
+
+
+# ------------------------------------------------------------------------- exclusive masks
+
+def test_exclusive_masks_give_the_overlap_to_the_smaller_mask():
+    table = np.ones((100, 200), bool)                    # box (0, 0, 200, 100)
+    cup = np.ones((20, 10), bool)                        # box (50, 30, 10, 20), inside it
+    out = exclusive_masks([(0, 0, 200, 100), (50, 30, 10, 20)], [table, cup])
+    assert out[1] is cup
+    assert not out[0][30:50, 50:60].any() and out[0].sum() == table.sum() - cup.sum()
+    assert table.all()                                   # the input is not changed
+    # the order of the detections does not matter
+    rev = exclusive_masks([(50, 30, 10, 20), (0, 0, 200, 100)], [cup, table])
+    np.testing.assert_array_equal(rev[1], out[0])
+
+
+def test_exclusive_masks_leave_duplicates_and_disjoint_masks_alone():
+    a = np.ones((50, 50), bool)
+    b = np.ones((50, 40), bool)                          # overlaps most of a: one object
+    out = exclusive_masks([(0, 0, 50, 50), (5, 0, 40, 50)], [a, b])
+    assert b.sum() >= DUPLICATE_OVERLAP * a.sum()
+    assert out[0] is a and out[1] is b
+    out = exclusive_masks([(0, 0, 50, 50), (100, 0, 40, 50)], [a, b])
+    assert out[0] is a and out[1] is b
+
+
+def test_map_frame_maps_the_cup_without_the_table_and_the_table_without_the_cup():
+    top = ((1.0, -0.5, 0.72), (2.0, 0.5, 0.75))
+    cup = ((1.30, -0.04, 0.75), (1.38, 0.04, 0.85))
+    boxes = [FLOOR, top, cup]
+    T = camera((0.55, 0.0, 1.25), 40.0)
+    depth, label = render(boxes, T)
+    # the table's coarse mask covers the cup
+    table = instance(label, [1, 2], 'dining table', coarse=2, track_id=1)
+    mug = instance(label, [2], 'cup', track_id=2)
+    frame = DetectionFrame(1.0, 'cam', [table, mug], depth, INTR)
+    res = map_frame(frame, T, cfg())
+    t_pts = res.objects[0].points
+    assert not (t_pts[:, 2] > 0.77).any()                # no cup in the table
+    assert res.instances[0].counts['exclusive'] < res.instances[0].counts['mask']
+    assert res.instances[1].counts['exclusive'] == res.instances[1].counts['mask']
+    both = map_frame(frame, T, cfg(exclusive_masks=False)).objects[0].points
+    assert (both[:, 2] > 0.77).sum() > 10
+
+
+# ---------------------------------------------------------------------------------- config
+
+@pytest.mark.parametrize('bad', [{'background_gap': -0.1}, {'background_min_share': 1.5},
+                                 {'support_min_share': -0.1}, {'support_min_remaining': 2.0},
+                                 {'support_up': [0.0, 0.0, 0.0]}, {'support_up': [0.0, 1.0]},
+                                 {'support_thickness': 0.0},
+                                 {'support_up': [0.0, float('nan'), 1.0]}])
+def test_config_rejects_bad_isolation_values(bad):
+    with pytest.raises(ConfigError):
+        config_from_dict(MappingConfig, bad)
+
+
+def test_config_own_surface_classes_are_a_list_of_labels():
+    c = config_from_dict(MappingConfig, {'own_surface_classes': ['desk']})
+    assert c.own_surface_classes == ['desk'] and 'chair' in MappingConfig().own_surface_classes
+    assert dataclasses.replace(MappingConfig(), support_cut=False).support_cut is False
