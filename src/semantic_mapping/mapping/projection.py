@@ -36,6 +36,17 @@ def backproject_pixels(u: np.ndarray, v: np.ndarray, z: np.ndarray,
     return out
 
 
+def transform_points(points: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """``points`` (N, 3) float32 metres mapped by the 4x4 rigid transform ``T`` (in float32, as
+    the back-projection); (N, 3) float32, order kept."""
+    pts = np.asarray(points, dtype=np.float32)
+    if not pts.shape[0]:
+        return pts
+    T = np.asarray(T, dtype=np.float64)
+    return (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
+        np.float32, copy=False)
+
+
 def backproject(depth_m: np.ndarray, mask: Optional[np.ndarray], intr: CameraIntrinsics,
                 offset: Tuple[int, int] = (0, 0), stride: int = 1,
                 T_world_camera: Optional[np.ndarray] = None) -> np.ndarray:
@@ -67,10 +78,8 @@ def backproject(depth_m: np.ndarray, mask: Optional[np.ndarray], intr: CameraInt
                              z[rows, cols], intr)
     if intr.distorted:
         pts = pts[np.isfinite(pts[:, 0])]  # pixels without a ray make no point
-    if T_world_camera is not None and pts.shape[0]:
-        T = np.asarray(T_world_camera, dtype=np.float64)
-        pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
-            np.float32, copy=False)
+    if T_world_camera is not None:
+        pts = transform_points(pts, T_world_camera)
     return pts
 
 
@@ -126,8 +135,6 @@ def project_masked(depth: np.ndarray, mask: np.ndarray, intr: CameraIntrinsics,
     pts = backproject_pixels(cols * stride + offset[0], rows * stride + offset[1], z, intr)
     if intr.distorted:
         pts = pts[np.isfinite(pts[:, 0])]  # pixels without a ray make no point
-    if T_world_camera is not None and pts.shape[0]:
-        T = np.asarray(T_world_camera, dtype=np.float64)
-        pts = (pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)).astype(
-            np.float32, copy=False)
+    if T_world_camera is not None:
+        pts = transform_points(pts, T_world_camera)
     return pts
