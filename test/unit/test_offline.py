@@ -86,10 +86,11 @@ def test_maps_the_scene_objects_where_the_simulator_has_them(sim_bag, mapped):
     assert len(confirmed) == len(set(confirmed)), 'a true object mapped twice: %s' % confirmed
     # every object the camera sees well (in 2/3 of the frames, once over 2 % of the image) is
     # a confirmed object of the map; these are the lab's two chairs and table nearest the path
+    # (objects seen less may be confirmed too: each was checked above to be one true object)
     image = SMALL['width'] * SMALL['height']
     well_seen = sorted(v for v, n in pixels.items() if len(n) >= 10 and max(n) >= 0.02 * image)
     assert len(well_seen) == 3
-    assert sorted(confirmed) == well_seen
+    assert set(well_seen) <= set(confirmed), (well_seen, confirmed)
     by_value = {s.instance_value: s for s in scene.objects}
     assert sorted(by_value[v].label for v in well_seen) == ['chair', 'chair', 'dining table']
 

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from semantic_mapping import occupancy, testing
+from semantic_mapping import occupancy
+from support import testing
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel, load_map, reid, save_map
 from semantic_mapping.world.config import COCO_MAX_SIZE, max_size_of
