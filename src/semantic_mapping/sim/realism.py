@@ -114,13 +114,6 @@ class RealismStats:
             out[label] = d
         return out
 
-    def censored(self, labels: Optional[Sequence[str]] = None) -> Tuple[np.ndarray, np.ndarray]:
-        """(N,) apparent sizes L px and (N,) scores (NaN = missed) of the visible objects of
-        ``labels`` (None = every class): the input of :func:`fit_size_score`."""
-        rows = [r for k, v in self.rows.items() if labels is None or k in labels for r in v]
-        a = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
-        return a[:, 0], a[:, 3]
-
     def sizes_scores(self, labels: Optional[Sequence[str]] = None) -> Tuple[np.ndarray, np.ndarray]:
         """(N,) apparent sizes L = sqrt(mask pixels) px and (N,) scores of the detections of
         ``labels`` (None = every class)."""
