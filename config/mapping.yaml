@@ -16,8 +16,9 @@ background_min_share: 0.25  # the object's depth layer: the nearest holding at l
 support_cut: true         # cut the horizontal surface the object stands on (floor, table top) and what lies under it
 support_up: [0.0, 0.0, 1.0]  # the world frame's up direction (z-up map, REP 103)
 support_thickness: 0.01   # half-thickness of a horizontal layer (depth noise)
-support_min_share: 0.1    # a horizontal layer holds at least this share of the surface (pixels weighted by depth^2)
+support_min_share: 0.03  # a horizontal layer holds at least this share of the surface (pixels weighted by depth^2)
 support_min_remaining: 0.2  # cut only when at least this share of the surface lies above the support
+support_surroundings: 0.15  # own-surface classes: a single layer continuing this far (share of the box's shorter side, >= 8 px) around the mask, more than the scene drops below it, is their floor; 0 = off
 own_surface_classes: [bench, chair, couch, bed, dining table, toilet, laptop, tv]  # their own top/seat is a layer: only a layer below another one is their support
 min_score: 0.0            # skip detections scored below this (NaN/inf scores always)
 max_detections: 100       # map at most this many detections per frame, highest score first; 0 = no limit

@@ -15,7 +15,9 @@ import pytest
 from semantic_mapping.config import ConfigError, config_from_dict
 from semantic_mapping.geometry import CameraIntrinsics, make_transform
 from semantic_mapping.mapping import MappingConfig, map_frame, map_instance
-from semantic_mapping.mapping.isolate import background_cut, support_cut
+from semantic_mapping.mapping.isolate import (SURROUNDINGS_SHARE, background_cut,
+                                              continues_around, support_cut)
+from semantic_mapping.mapping.pipeline import surroundings
 from semantic_mapping.mapping.masks import DUPLICATE_OVERLAP, exclusive_masks
 from semantic_mapping.types import DetectionFrame, Instance
 
@@ -166,6 +168,97 @@ def test_table_keeps_its_top_and_loses_the_floor():
     exact = instance(label, ids, 'dining table')
     kept = map_instance(exact, depth, INTR, T, cfg())
     assert kept.counts['support'] == kept.counts['background'] == kept.counts['projected']
+
+
+def test_chair_seen_from_behind_loses_the_floor_its_mask_holds():
+    """A chair seen from behind: its solid backrest hides its seat, so the only horizontal
+    layer in its coarse mask is the floor between and around its legs. That floor goes on
+    around the mask at the same height (its surroundings), so it is the support, not the
+    chair's own seat, and goes; the legs and the backrest stay."""
+    x0, y0, s = 1.8, -0.2, 0.4
+    boxes = [FLOOR, ((x0, y0, 0.42), (x0 + s, y0 + s, 0.46)),
+             ((x0, y0, 0.46), (x0 + 0.04, y0 + s, 0.95))]           # seat, backrest panel
+    boxes += [((x0 + dx, y0 + dy, 0.0), (x0 + dx + 0.03, y0 + dy + 0.03, 0.42))
+              for dx in (0.0, s - 0.03) for dy in (0.0, s - 0.03)]
+    T = camera((0.0, 0.0, 0.9), 12.0)
+    depth, label = render(boxes, T)
+    inst = instance(label, range(1, len(boxes)), 'chair', coarse=5)
+    raw = map_instance(inst, depth, INTR, T, cfg(**OFF)).obj.points
+    assert (raw[:, 2] < 0.01).sum() > 20                                # floor in the mask
+    old = map_instance(inst, depth, INTR, T, cfg(support_surroundings=0.0)).obj.points
+    assert (old[:, 2] < 0.01).sum() > 20                    # one layer: taken for the seat
+    r = map_instance(inst, depth, INTR, T, cfg())
+    pts = r.obj.points
+    assert pts[:, 2].min() > 0.005                                      # no floor
+    assert ((pts[:, 2] > 0.05) & (pts[:, 2] < 0.4)).sum() >= 4          # legs kept
+    assert (pts[:, 2] > 0.9).sum() > 5 and pts[:, 0].max() < x0 + s + 0.03
+
+
+def test_a_seat_seen_from_above_stays_when_the_floor_shows_around_it():
+    """A stool (a seat on legs hidden under it) seen from above: its seat is its own surface
+    and stays; the floor around it lies lower (what its surroundings show), so the seat is
+    never taken for a support, while the floor its mask holds at its edge goes."""
+    seat = ((1.4, -0.25, 0.40), (1.9, 0.25, 0.45))
+    legs = [((x, y, 0.0), (x + 0.03, y + 0.03, 0.40)) for x in (1.45, 1.82)
+            for y in (-0.2, 0.17)]
+    boxes = [FLOOR, seat] + legs
+    T = camera((0.6, 0.0, 1.6), 55.0)
+    depth, label = render(boxes, T)
+    inst = instance(label, range(1, len(boxes)), 'chair', coarse=3)
+    raw = map_instance(inst, depth, INTR, T, cfg(**OFF)).obj.points
+    pts = map_instance(inst, depth, INTR, T, cfg()).obj.points
+
+    def on_seat(p):
+        return int((np.abs(p[:, 2] - 0.45) < 0.005).sum())
+
+    assert on_seat(pts) >= 0.95 * on_seat(raw) > 50                    # the seat stays
+    assert pts[:, 2].min() > 0.005                                      # the floor goes
+    h, w = surroundings(depth, inst.box, inst.mask, INTR, T, cfg())
+    assert h.size > 50 and w.shape == h.shape and (w > 0).all()
+    assert not continues_around(h, w, 0.45, 0.01)
+    assert continues_around(h, w, 0.0, 0.01)       # the floor there is all around it
+
+
+def test_continues_around_rule():
+    flat = np.zeros(100)
+    assert continues_around(flat, None, 0.0, 0.01)
+    assert not continues_around(flat, None, 0.5, 0.01)                  # all of it lower
+    # the share at the level and what lies below decide
+    n_at = int(np.ceil(SURROUNDINGS_SHARE * 100))
+    h = np.r_[np.full(n_at, 0.5), np.full(100 - n_at, 1.5)]
+    assert continues_around(h, None, 0.5, 0.01)
+    h = np.r_[np.full(n_at - 2, 0.5), np.full(102 - n_at, 1.5)]
+    assert not continues_around(h, None, 0.5, 0.01)                     # too little at it
+    h = np.r_[np.full(30, 0.5), np.full(31, 0.0), np.full(39, 1.0)]
+    assert not continues_around(h, None, 0.5, 0.01)                     # more lies below
+    w = np.r_[np.full(30, 2.0), np.full(31, 1.0), np.full(39, 1.0)]
+    assert continues_around(h, w, 0.5, 0.01)                            # weights count
+    assert continues_around(np.full(10, 0.515), None, 0.5, 0.01)        # within 2 thickness
+    assert not continues_around(np.full(10, 0.525), None, 0.5, 0.01)
+    assert not continues_around(np.zeros(0), None, 0.0, 0.01)
+    assert not continues_around(flat, np.zeros(100), 0.0, 0.01)
+
+
+def test_support_cut_asks_the_surroundings_only_for_a_single_own_layer():
+    floor = grid(0.25, 0.75, 0.25, 0.75, 0.0)
+    pts = np.r_[floor, block()]
+    calls = []
+
+    def around(h):
+        def f():
+            calls.append(h)
+            return np.full(50, h), np.ones(50)
+        return f
+
+    keep = support_cut(pts, None, UP, 0.01, 0.1, 0.2, True, around(0.0))
+    assert calls == [0.0] and not keep[:len(floor)].any() and keep[len(floor):].mean() > 0.9
+    assert support_cut(pts, None, UP, 0.01, 0.1, 0.2, True, around(-1.0)).all()
+    calls.clear()
+    # not an own-surface object, or two layers: the surroundings are not needed
+    support_cut(pts, None, UP, 0.01, 0.1, 0.2, False, around(0.0))
+    top = grid(0.0, 1.0, 0.0, 0.6, 0.75)
+    support_cut(np.r_[floor, top], None, UP, 0.01, 0.05, 0.2, True, around(0.0))
+    assert calls == []
 
 
 @pytest.mark.parametrize('label,boxes,T', [

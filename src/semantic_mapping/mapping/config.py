@@ -65,7 +65,13 @@ class MappingConfig:
             surface lies above it.
         own_surface_classes: labels of objects with a horizontal surface of their own (see
             :data:`OWN_SURFACE_CLASSES`); in theirs only a layer with another layer above it
-            is taken for the support.
+            is taken for the support, or (``support_surroundings``) a single layer that
+            continues around the mask.
+        support_surroundings: for ``own_surface_classes``, the pixels within this share of
+            the box's shorter side (at least 8 px) around the mask are looked at: a single
+            layer that continues there at least as much as the scene drops below it is the
+            floor the object stands on, cut
+            (:func:`~semantic_mapping.mapping.isolate.continues_around`); 0 = off.
         min_score: detections with a lower score are skipped (counted); NaN/inf scores always.
         max_detections: at most this many detections of one frame are mapped, the
             highest-scored (a runaway detector must not stall the node); 0 = no limit.
@@ -96,8 +102,9 @@ class MappingConfig:
     support_cut: bool = True
     support_up: List[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 1.0])
     support_thickness: float = 0.01
-    support_min_share: float = 0.1
+    support_min_share: float = 0.03
     support_min_remaining: float = 0.2
+    support_surroundings: float = 0.15
     own_surface_classes: List[str] = dataclasses.field(
         default_factory=lambda: list(OWN_SURFACE_CLASSES))
     min_score: float = 0.0
@@ -136,6 +143,9 @@ class MappingConfig:
                 or not any(v != 0.0 for v in self.support_up):
             raise ValueError('support_up must be 3 finite values, not all 0, got %r'
                              % (self.support_up,))
+        if not self.support_surroundings >= 0.0:
+            raise ValueError('support_surroundings must be >= 0 (a share of the box; 0 = off), '
+                             'got %r' % self.support_surroundings)
         if not self.support_thickness > 0.0:
             raise ValueError('support_thickness must be > 0 metres, got %r'
                              % self.support_thickness)

@@ -19,12 +19,13 @@ it. Two rules take it out, each a pure function returning a keep mask (point ord
 
 from __future__ import annotations
 
-from typing import Optional, Sequence, Tuple
+from typing import Callable, Optional, Sequence, Tuple
 
 import numpy as np
 
-__all__ = ['background_cut', 'under_footprint', 'support_cut', 'SPARSE_SHARE', 'PEAK_RATIO',
-           'MIN_LAYER_POINTS', 'FOOTPRINT_RATIO']
+__all__ = ['background_cut', 'under_footprint', 'support_cut', 'continues_around',
+           'SPARSE_SHARE', 'PEAK_RATIO', 'MIN_LAYER_POINTS', 'FOOTPRINT_RATIO',
+           'SURROUNDINGS_SHARE']
 
 #: A depth bin (a quarter of the gap wide) holding at most this share of the mask's pixels (and
 #: at least one pixel's worth) counts as empty: flying pixels at depth edges, which bridge any
@@ -151,6 +152,52 @@ def under_footprint(points: np.ndarray, kept: np.ndarray, up: Sequence[float],
     return out
 
 
+#: Of the surroundings of an object's mask (:func:`continues_around`), at least this share of
+#: the surface lies in its lowest layer when that layer is what the object stands on. Measured
+#: on the simulator's lab (realistic preset) and the real redkitchen clip: around chairs and
+#: tables, the floor that their masks hold covers 0.34-0.85 (lab, 10th-90th percentile) and
+#: 0-0.43 (real; its ring often shows little floor) of the surroundings with none of it
+#: lower; their own seat or top covers 0.01-0.16 of the surroundings while 0.24-0.93 of them
+#: lie lower (the floor around them).
+SURROUNDINGS_SHARE = 0.1
+
+
+def continues_around(heights: np.ndarray, weights: Optional[np.ndarray], level: float,
+                     thickness: float) -> bool:
+    """Whether a horizontal surface at ``level`` continues around the object at that height
+    more than the scene around it drops below it: then it is the floor or table top the object
+    stands on, not a surface of the object's own.
+
+    The object's own seat or top ends at its edge, and around it the scene drops (the floor
+    beside a chair, under a table's edge); the floor a chair's or table's mask holds between
+    and around its legs goes on outside the mask at the same height, and nothing around lies
+    under it.
+
+    Args:
+        heights: (M,) float, metres along the up direction, of the pixels around the mask
+            (world frame; see :func:`semantic_mapping.mapping.pipeline.surroundings`).
+        weights: (M,) float >= 0, the surface each stands for (depth squared); None = 1 each.
+        level: the surface's height, metres.
+        thickness: half-thickness of a layer, metres; the surface is ``level`` +- 2 x this.
+
+    Returns:
+        True when at least :data:`SURROUNDINGS_SHARE` of the surroundings' weight lies within
+        2 ``thickness`` of ``level`` and at least as much as lies lower; False without
+        surroundings.
+    """
+    hs = np.asarray(heights, dtype=np.float64).reshape(-1)
+    if hs.size == 0:
+        return False
+    w = np.ones(hs.size) if weights is None else np.asarray(weights, dtype=np.float64)
+    total = float(w.sum())
+    if not total > 0.0:
+        return False
+    band = 2.0 * float(thickness)
+    at = float(w[np.abs(hs - level) <= band].sum()) / total
+    below = float(w[hs < level - band].sum()) / total
+    return at >= SURROUNDINGS_SHARE and at >= below
+
+
 def _spreads(m: np.ndarray, sa: np.ndarray, sb: np.ndarray, saa: np.ndarray, sbb: np.ndarray,
              sab: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """(narrow, wide): the eigenvalues (m^2) of the weighted 2x2 covariance of point sets given
@@ -164,7 +211,9 @@ def _spreads(m: np.ndarray, sa: np.ndarray, sb: np.ndarray, saa: np.ndarray, sbb
 
 def support_cut(points: np.ndarray, weights: Optional[np.ndarray], up: Sequence[float],
                 thickness: float, min_share: float, min_remaining: float,
-                own_surface: bool) -> np.ndarray:
+                own_surface: bool,
+                surroundings: Optional[Callable[[], Tuple[np.ndarray, np.ndarray]]] = None
+                ) -> np.ndarray:
     """Which points lie above the horizontal surface the object stands on.
 
     Heights ``h = points @ up`` are binned (bins half ``thickness`` wide, from the lowest
@@ -196,7 +245,10 @@ def support_cut(points: np.ndarray, weights: Optional[np.ndarray], up: Sequence[
     - for an object with a horizontal surface of its own (``own_surface``: a table's top, a
       chair's seat, a laptop's base, a monitor's foot; the caller's class rule), another
       layer lies above it: a single layer may be the object's own surface, the lowest of two
-      is what the object stands on (the floor under a table or chair).
+      is what the object stands on (the floor under a table or chair); or, given
+      ``surroundings``, the single layer continues around the object
+      (:func:`continues_around`): the floor a chair's mask holds between its legs while its
+      seat is hidden (pushed under a table) or not a layer of its own.
 
     Args:
         points: (N, 3) float, metres, world frame (the back-projected pixels: continuous
@@ -208,6 +260,10 @@ def support_cut(points: np.ndarray, weights: Optional[np.ndarray], up: Sequence[
         min_share: share of the weight (0..1) a support holds at least.
         min_remaining: share of the weight (0..1) that must remain above the cut.
         own_surface: the object has a horizontal surface of its own.
+        surroundings: for ``own_surface`` objects, a callable giving the (M,) heights (metres
+            along ``up``) and (M,) weights of the pixels around the object's mask; called
+            only when a single layer is found (the projection costs time); None = the single
+            layer is always the object's own.
 
     Returns:
         (N,) bool, True for points kept; all True when no support is found.
@@ -278,5 +334,10 @@ def support_cut(points: np.ndarray, weights: Optional[np.ndarray], up: Sequence[
     if top >= nb or float(cum_w[-1] - cum_w[top]) < float(min_remaining) * total:
         return keep
     if own_surface and not layer[top:].any():
-        return keep
+        if surroundings is None:
+            return keep
+        level = float(h.min()) + (top - 3 + 0.5) * 0.5 * t        # the surface bin's centre
+        around_h, around_w = surroundings()
+        if not continues_around(around_h, around_w, level, t):
+            return keep
     return idx >= top

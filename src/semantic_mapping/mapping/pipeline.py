@@ -6,6 +6,7 @@ import dataclasses
 import math
 from typing import Dict, List, Optional, Tuple
 
+import cv2
 import numpy as np
 
 from semantic_mapping.cloud import STAGES, clean_cloud, oriented_box, pca_box
@@ -128,6 +129,45 @@ def _cut_background(pts: np.ndarray, z: np.ndarray, T_world_camera: np.ndarray,
     return pts[keep], z[keep]
 
 
+#: The surroundings of a mask (:func:`surroundings`) are at least this many pixels wide.
+SURROUNDINGS_MIN_PX = 8
+
+
+def surroundings(depth: np.ndarray, box: Tuple[int, int, int, int], mask: np.ndarray,
+                 intr: CameraIntrinsics, T_world_camera: np.ndarray, cfg: MappingConfig
+                 ) -> Tuple[np.ndarray, np.ndarray]:
+    """Heights and weights of the pixels around a mask: those within ``r`` pixels of it
+    (square neighbourhood), outside it, ``r`` = max(:data:`SURROUNDINGS_MIN_PX`,
+    ``cfg.support_surroundings`` x the box's shorter side), every ``pixel_stride``-th per
+    direction, with valid depth.
+
+    Args:
+        depth: (H, W) uint16 raw or float32 metres, registered to the colour image.
+        box: (x, y, w, h) pixels, the mask's box (inside the image).
+        mask: (h, w) bool, the object's pixels in the box.
+        intr: colour intrinsics.
+        T_world_camera: (4, 4) camera (optical frame) -> world.
+        cfg: mapping parameters (``support_up``, ``support_surroundings``, depth range).
+
+    Returns:
+        ((M,) float64 heights along ``support_up``, metres; (M,) float64 weights, depth
+        squared, m^2).
+    """
+    x, y, w, h = (int(v) for v in box)
+    H, W = depth.shape[:2]
+    r = max(SURROUNDINGS_MIN_PX, int(round(cfg.support_surroundings * min(w, h))))
+    x0, y0, x1, y1 = max(x - r, 0), max(y - r, 0), min(x + w + r, W), min(y + h + r, H)
+    inner = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    inner[y - y0:y - y0 + h, x - x0:x - x0 + w] = np.asarray(mask, dtype=bool)
+    ring = cv2.dilate(inner, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > inner
+    pts = project_masked(depth[y0:y1, x0:x1], ring, intr, (x0, y0), cfg.pixel_stride,
+                         cfg.depth_scale, cfg.min_depth, cfg.max_depth)
+    up = np.asarray(cfg.support_up, dtype=np.float64)
+    up /= np.linalg.norm(up)
+    z = pts[:, 2].astype(np.float64)
+    return transform_points(pts, T_world_camera).astype(np.float64) @ up, z * z
+
+
 def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
                  T_world_camera: np.ndarray, cfg: MappingConfig, stamp: float = 0.0,
                  stats: Optional[StageStats] = None,
@@ -170,6 +210,7 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
         return InstanceResult(None, counts, 'low_score')
     with stats.time('project'):
         x, y, w, h = (int(v) for v in inst.box)
+        silhouette = mask
         mask = erode_mask(mask, cfg.erosion_kernel, cfg.erosion_iterations)
         counts['eroded'] = int(np.count_nonzero(mask))
         pts = project_masked(depth[y:y + h, x:x + w], mask, intr, (x, y), cfg.pixel_stride,
@@ -181,9 +222,14 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
             pts, z = _cut_background(pts, z, T_world_camera, cfg)
             counts['background'] = int(pts.shape[0])
         if cfg.support_cut:
+            around = None
+            if cfg.support_surroundings > 0.0:
+                def around():
+                    return surroundings(depth, (x, y, w, h), silhouette, intr, T_world_camera,
+                                        cfg)
             keep = support_cut(pts, z * z, cfg.support_up, cfg.support_thickness,
                                cfg.support_min_share, cfg.support_min_remaining,
-                               inst.label in cfg.own_surface_classes)
+                               inst.label in cfg.own_surface_classes, around)
             if not keep.all():
                 pts, z = pts[keep], z[keep]
                 if cfg.background_gap > 0.0:
