@@ -27,17 +27,17 @@ APT_PKGS := ros-core rosbash rosout catkin ros-message-generation ros-message-ru
 
 PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard msg/*.msg srv/*.srv)
 
-.PHONY: help setup apt venv links build test py38 demo eval-real bench stress clean
+.PHONY: help setup apt venv links build model test py38 demo eval-real bench stress clean
 
 help:
 	@echo "make demo   - run the pipeline on the built-in data (does set-up first)"
 	@echo "make test   - unit tests, rostests and the Python 3.8 check (does set-up first)"
-	@echo "make setup  - apt packages, .venv, catkin workspace in .ws (idempotent)"
+	@echo "make setup  - apt packages, .venv, catkin workspace in .ws, the default model (idempotent)"
 	@echo "make eval-real - map the shared real clip (ONNX detector) and score it against its annotation"
 	@echo "make bench  - benchmarks (results in bench/)"
 	@echo "make stress - long fault, load and replay runs (minutes; results in stress/out/)"
 
-setup: apt venv build
+setup: apt venv build model
 
 # Debian's ROS 1 packages; skipped when every one is installed already.
 apt:
@@ -78,6 +78,12 @@ $(STAMPS)/build: $(STAMPS)/venv $(PKG_SOURCES) | links
 	    -DCATKIN_ENABLE_TESTING=ON -DCMAKE_BUILD_TYPE=Release > $(WS)/build.log 2>&1 \
 	    || { tail -40 $(WS)/build.log; exit 1; }
 	@touch $@
+
+# The default model: the float32 export of the shared int8 model, made once into the model cache
+# ($XDG_CACHE_HOME/semantic_mapping/models, outside the repository) and checked by sha256 on
+# every run (a stale or corrupt export is remade; see tools/model_cache).
+model: build
+	$(RUN) $(PY) $(ROOT)/tools/model_cache --setup
 
 test: setup
 	$(RUN) $(PY) -m pytest -q test/unit

@@ -8,7 +8,8 @@
   least ``MIN_PIXELS_3`` visible pixels (~3 objects per frame, the issue's goal). Frames per
   second (wall and process CPU), wall time per frame, and ms per frame of each stage (read,
   detection, mapping, world);
-- offline mapper with the ONNX detector (shared int8 model, CPU) on the first ``KITCHEN_FRAMES``
+- offline mapper with the ONNX detector (the default model: the float32 export of the shared
+  int8 model, :mod:`semantic_mapping.detection.models`; CPU) on the first ``KITCHEN_FRAMES``
   frames of the shared real clip (7-Scenes redkitchen, via ``tools/frames_to_bag``): frames per
   second with and without ``session.run``;
 - the live ROS pipeline (``semantic_mapping.launch``, ground-truth detector, ``use_sim_time``) on
@@ -95,11 +96,9 @@ def configs(**det: Any):
 # ---------------------------------------------------------------------------------- offline
 
 def offline(bag: str, label: str, records: List[Dict[str, Any]], **det: Any) -> None:
-    from semantic_mapping.ros.offline import OfflineMapper, default_model_path
+    from semantic_mapping.ros.offline import OfflineMapper
 
     dcfg, mcfg, wcfg = configs(**det)
-    if dcfg.backend == 'onnx' and not dcfg.model_path:
-        dcfg.model_path = default_model_path()
     mapper = OfflineMapper(dcfg, mcfg, wcfg)
     per_frame: List[float] = []
     inner = mapper._frame
@@ -122,6 +121,8 @@ def offline(bag: str, label: str, records: List[Dict[str, Any]], **det: Any) -> 
               'cpu_s': round(cpu, 2)}
     if dcfg.backend == 'ground_truth':
         params['min_pixels'] = dcfg.ground_truth.min_pixels
+    else:
+        params['model'] = os.path.basename(mapper.backend.resolved.path)
     fps = res.frames / max(res.seconds, 1e-9)
     records.append(record('offline %s: frames/s' % label, 'frames/s', [fps], **params))
     records.append(record('offline %s: frames/s of process CPU' % label, 'frames/s',
@@ -407,7 +408,7 @@ def measure_all(args, records: List[Dict[str, Any]], failures: List[str]) -> Non
         kb = kitchen_bag()
         if kb is not None:
             try:
-                offline(kb, 'redkitchen, onnx (shared int8 model, CPU)', records, backend='onnx')
+                offline(kb, 'redkitchen, onnx (default model, CPU)', records, backend='onnx')
             except Exception as exc:  # noqa: BLE001 - the live part still runs; recorded below
                 failures.append('onnx offline run: %s: %s' % (type(exc).__name__, exc))
     if args.only in (None, 'live'):

@@ -1,8 +1,8 @@
 # Detection node (nodes/detection_node) parameters; defaults identical to
 # semantic_mapping.detection.config.DetectionConfig. launch/detection.launch loads this file
-# and sets model_path from its model_path arg.
+# and sets model_path from its model_path arg when that is given.
 backend: onnx                 # onnx (YOLOv8-seg on onnxruntime) | ground_truth (simulator masks)
-model_path: ''                # YOLOv8-seg ONNX export; set by launch/detection.launch
+model_path: ''                # YOLOv8-seg ONNX export; '' = the default model (float32 export of the shared int8 model, cached)
 providers: [CPUExecutionProvider]   # e.g. [CUDAExecutionProvider, CPUExecutionProvider]
 intra_op_threads: 0           # onnxruntime intra-op threads, 0 = its default
 thread_spinning: false        # onnxruntime threads busy-wait after each run (steals CPU from the rest)

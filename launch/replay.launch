@@ -11,7 +11,7 @@
   <arg name="loop" default="false" doc="play the bag again and again"/>
   <arg name="delay" default="3.0" doc="seconds before playing (the nodes subscribe first)"/>
   <arg name="backend" default="" doc="onnx | ground_truth (simulator bags); empty = detection.yaml's"/>
-  <arg name="model_path" default="" doc="YOLOv8-seg ONNX export; empty = the shared model"/>
+  <arg name="model_path" default="" doc="YOLOv8-seg ONNX export; empty = the default model (float32 export of the shared int8 model, from the model cache)"/>
   <arg name="map_dir" default="" doc="world node map directory; empty = world.yaml's"/>
   <arg name="config_dir" default="$(find semantic_mapping)/config"/>
   <arg name="rviz" default="false"/>

@@ -23,7 +23,7 @@
   <arg name="camera_folder" default="" doc="folder of RGB-D frames (7-Scenes or TUM) for camera_source:=folder"/>
   <include if="$(arg camera)" file="$(find semantic_mapping)/launch/camera.launch" pass_all_args="true"/>
   <arg name="detection" default="true" doc="start the detection node (YOLOv8-seg + ByteTrack)"/>
-  <arg name="model_path" default="" doc="YOLOv8-seg ONNX export for the detection node; empty = the shared model"/>
+  <arg name="model_path" default="" doc="YOLOv8-seg ONNX export for the detection node; empty = the default model (float32 export of the shared int8 model, from the model cache)"/>
   <arg name="backend" default="" doc="detector backend: onnx (YOLOv8-seg) | ground_truth (simulator masks); empty = detection.yaml's"/>
   <include if="$(arg detection)" file="$(find semantic_mapping)/launch/detection.launch" pass_all_args="true"/>
   <arg name="mapping" default="true" doc="start the mapping node (masks + depth -> world-frame object clouds, /detection_results -> /objects)"/>

@@ -36,7 +36,7 @@ from semantic_mapping.eval.evaluate import EvalConfig, evaluate_files  # noqa: E
 from semantic_mapping.eval.labelcloud import read_labels  # noqa: E402
 from semantic_mapping.eval.report import format_markdown, format_table, write_report  # noqa: E402
 from semantic_mapping.eval.sanity import SanityRules, sanity_checks  # noqa: E402
-from semantic_mapping.paths import DEFAULT_MODEL, shared_path  # noqa: E402
+from semantic_mapping.paths import SHARED_MODEL, shared_path  # noqa: E402
 
 CLIP_DIR = os.path.join(ROOT, 'data', 'redkitchen')
 OUT = os.path.join(ROOT, 'demo_output', 'real')
@@ -63,7 +63,7 @@ def object_table(predictions) -> List[str]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--model', default=shared_path(*DEFAULT_MODEL), help='YOLOv8-seg ONNX model')
+    ap.add_argument('--model', default=shared_path(*SHARED_MODEL), help='YOLOv8-seg ONNX model')
     ap.add_argument('--config-dir', default=os.path.join(ROOT, 'config'),
                     help='the mapper configuration (detection.yaml, mapping.yaml, world.yaml)')
     ap.add_argument('--update-readme', action='store_true',

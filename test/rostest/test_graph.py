@@ -149,12 +149,9 @@ class GraphTest(unittest.TestCase):
     def test_parameters_are_the_config_files(self):
         self.maxDiff = None   # show which parameter differs
         config_dir = os.path.join(rospkg.RosPack().get_path('semantic_mapping'), 'config')
-        shared = os.environ.get('SEMANTIC_MAPPING_SHARED', os.path.join(
-            rospkg.RosPack().get_path('semantic_mapping'), '..', 'shared'))
         # what the launch files set over the config files, with the launch arguments' defaults
+        # (detection's model_path stays the file's '': the node finds its default model)
         launch_set = {
-            '/detection': {'model_path': os.path.join(shared, 'models',
-                                                      'yolov8n-seg-coco-int8.onnx')},
             '/mapping': {'world_frame': 'map'},
             '/world': {'frame_id': 'map'},
         }
@@ -166,11 +163,7 @@ class GraphTest(unittest.TestCase):
             got = rospy.get_param(node)
             for key, value in launch_set.get(node, {}).items():
                 self.assertIn(key, want, '%s sets %s, which %s lacks' % (node, key, filename))
-                if key == 'model_path':
-                    self.assertEqual(os.path.realpath(got.pop(key)), os.path.realpath(value))
-                    want.pop(key)
-                else:
-                    want[key] = value
+                want[key] = value
             self.assertEqual(got, want, '%s parameters differ from %s' % (node, filename))
 
 

@@ -220,7 +220,9 @@ class DetectionConfig:
     Attributes:
         backend: where instances come from: ``onnx`` (YOLOv8-seg on onnxruntime) or
             ``ground_truth`` (simulator instance masks).
-        model_path: YOLOv8-seg ONNX file (``onnx`` backend).
+        model_path: YOLOv8-seg ONNX file (``onnx`` backend); empty = the default model, the
+            float32 export of the shared int8 model from the model cache
+            (:mod:`semantic_mapping.detection.models`).
         providers: onnxruntime execution providers in order of preference, e.g.
             ``[CUDAExecutionProvider, CPUExecutionProvider]``; unavailable ones are skipped
             (logged), CPU is always the last resort.

@@ -9,6 +9,7 @@ import numpy as np
 
 from semantic_mapping.detection.base import Backend
 from semantic_mapping.detection.config import DetectionConfig
+from semantic_mapping.detection.models import resolve_model
 from semantic_mapping.detection.yolo import YoloSegmenter
 from semantic_mapping.timing import StageStats
 from semantic_mapping.types import Instance
@@ -19,11 +20,15 @@ class OnnxBackend(Backend):
 
     Attributes (besides :class:`~semantic_mapping.detection.base.Backend`'s):
         cfg: the :class:`DetectionConfig` it was made with (thresholds, class allow-list).
+        resolved: the :class:`~semantic_mapping.detection.models.ResolvedModel` it loaded:
+            ``cfg.model_path`` when set, else the default model (the cached float32 export of
+            the shared int8 model, made or checked here).
         model: the :class:`YoloSegmenter`; ``names`` is the model's class-name list.
         allowed: class ids of ``cfg.classes`` (list of int), None = every class.
 
     Raises:
-        ModelError: the model cannot be used.
+        ModelError: the model cannot be used (or, with ``cfg.model_path`` empty, the default
+            model cannot be had).
         ValueError: ``cfg.classes`` names a class the model does not know.
     """
 
@@ -32,10 +37,11 @@ class OnnxBackend(Backend):
     def __init__(self, cfg: DetectionConfig, stats: Optional[StageStats] = None):
         super().__init__(stats)
         self.cfg = cfg
-        self.model = YoloSegmenter(cfg.model_path, cfg.providers, cfg.intra_op_threads,
+        self.resolved = resolve_model(cfg.model_path)
+        self.model = YoloSegmenter(self.resolved.path, cfg.providers, cfg.intra_op_threads,
                                    cfg.class_names, cfg.thread_spinning)
         self.names = self.model.names
-        self.notes = list(self.model.notes)
+        self.notes = list(self.resolved.notes) + list(self.model.notes)
         self.allowed = self.model.class_ids(cfg.classes) if cfg.classes else None
 
     def infer(self, rgb: np.ndarray, instance_mask: Optional[np.ndarray] = None) -> List[Instance]:
@@ -74,10 +80,12 @@ class OnnxBackend(Backend):
         return decoded.to_instances(self.names)
 
     def describe(self) -> str:
-        """One line for the start-up log: model path, input size (pixels), stride, class
-        count, execution providers and the class allow-list."""
+        """One line for the start-up log: model path (and, for the default model, its source
+        and hashes), input size (pixels), stride, class count, execution providers and the
+        class allow-list."""
         m = self.model
         return ('onnx backend: %s, input %dx%d, stride %d, %d classes, providers %s%s'
-                % (os.path.realpath(self.cfg.model_path), m.input_size[1], m.input_size[0],
+                % (self.resolved.describe() if self.resolved.source
+                   else os.path.realpath(self.resolved.path), m.input_size[1], m.input_size[0],
                    m.stride, m.num_classes, ', '.join(m.providers),
                    ', classes %s' % self.cfg.classes if self.cfg.classes else ''))

@@ -38,7 +38,6 @@ import tf2_ros
 from sensor_msgs.msg import CameraInfo, Image
 from tf2_msgs.msg import TFMessage
 
-from semantic_mapping import paths
 from semantic_mapping.detection.backend import Backend, make_backend
 from semantic_mapping.detection.config import DetectionConfig
 from semantic_mapping.mapping import MappingConfig
@@ -136,12 +135,6 @@ class StampPairer:
                 parts[kind] = q[best[1]][1] if best is not None else None
             out.append((color, parts))
         return out
-
-
-def default_model_path() -> str:
-    """The shared model (:data:`semantic_mapping.paths.DEFAULT_MODEL` under
-    :func:`semantic_mapping.paths.shared_dir`, as ``launch/detection.launch``)."""
-    return paths.shared_path(*paths.DEFAULT_MODEL)
 
 
 def add_tf(buffer: tf2_ros.Buffer, raw: tuple, static: bool) -> int:
