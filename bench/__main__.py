@@ -2,7 +2,7 @@
 with a time limit, then write bench/results.json, bench/results.md, bench/plots/*.png and the
 README table (:mod:`bench.report`).
 
-  python -m bench [bench_world bench_e2e ...] [--timeout S] [--report-only] [--no-readme]
+  python -m bench [bench_world bench_e2e ...] [--timeout S] [--report-only] [--no-readme] [--keep]
 
 A script that fails or runs past its limit is recorded as such (bench/out/status.json, its log in
 bench/out/<name>.log) and the others still run. Exit status 1 when any script failed.
@@ -25,7 +25,7 @@ from bench.common import OUT_DIR  # noqa: E402
 from support.session import end_process_group  # noqa: E402
 
 #: seconds each script may run (the whole suite stays under 15 minutes on the dev machine)
-LIMITS = {'bench_e2e': 420.0}
+LIMITS = {'bench_e2e': 420.0, 'bench_model': 300.0}
 DEFAULT_LIMIT = 180.0
 
 
@@ -83,6 +83,9 @@ def main() -> int:
                     % (DEFAULT_LIMIT, LIMITS['bench_e2e']))
     ap.add_argument('--report-only', action='store_true', help='only regenerate the report')
     ap.add_argument('--no-readme', action='store_true', help='leave README.md as it is')
+    ap.add_argument('--keep', action='store_true',
+                    help='keep the results.json records of the scripts not run (or not in '
+                         'bench/out/) instead of reporting them "not measured"')
     args = ap.parse_args()
     names = [n[:-3] if n.endswith('.py') else n for n in args.names] or sorted(
         os.path.basename(p)[:-3] for p in glob.glob(os.path.join(here, 'bench_*.py')))
@@ -106,7 +109,7 @@ def main() -> int:
                 json.dump(status, f, indent=1)
         print('== all benchmarks: %.0f s' % (time.monotonic() - t_all), flush=True)
     res = report.write_report(readme=None if args.no_readme
-                              else os.path.join(report.ROOT, 'README.md'))
+                              else os.path.join(report.ROOT, 'README.md'), keep=args.keep)
     report.print_summary(res)
     return 1 if any(status.get(n, {}).get('status') not in (None, 'ok') for n in names) else 0
 

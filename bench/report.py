@@ -69,6 +69,18 @@ GOALS: List[Goal] = [
          r'^(world )?update per object, merge new side, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
     Goal('World: update per object, 1000 stored (insert)', 'bench_world',
          r'^(world )?update per object, insert, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
+    Goal('Detection: session.run on the real clip, default model (fp32 export of the int8 one)',
+         'bench_model', r'^fp32 session\.run, real clip$', None, '', 'detection 9 ms in all (GPU)'),
+    Goal('Detection: session.run on the real clip, shared int8 model', 'bench_model',
+         r'^int8 session\.run, real clip$', None, '', 'detection 9 ms in all (GPU)'),
+    Goal('Detection: session.run int8 / default model, real clip', 'bench_model',
+         r'^session\.run int8 / fp32, real clip$', None, '', '-', unit='x'),
+    Goal('Detection: default vs int8 model, detections in agreeing pairs (same class, box and '
+         'mask IoU >= 0.9)', 'bench_model', r'^agreement int8 vs fp32: detections in agreeing',
+         None, '', '-', unit='%'),
+    Goal('Detection: default vs int8 model, detections that can start a track (score >= 0.5) '
+         'in agreeing pairs', 'bench_model', r'^agreement int8 vs fp32: detections that can '
+         'start a track', None, '', '-', unit='%'),
     Goal('Offline mapper, ground-truth detector, ~3 objects per frame', 'bench_e2e',
          r'^offline lab, ground truth, ~3 objects per frame: frames/s$', 100.0, '>=',
          '11 FPS whole system at ~2 objects per frame', unit='frames/s'),
@@ -97,6 +109,20 @@ GOALS: List[Goal] = [
 
 
 # ------------------------------------------------------------------------------------ loading
+
+def keep_previous(records: List[Record], status: Dict[str, Any], previous: Dict[str, Any]) -> None:
+    """Add to ``records`` / ``status`` the records and status of every script of a previous
+    ``results.json`` content (``previous``) that ``records`` has nothing of: a run of some
+    scripts (``python -m bench bench_model --keep``) updates their part and keeps the rest."""
+    have = {r['script'] for r in records} | {s for s, st in status.items()
+                                            if st.get('status') != 'ok'}
+    for r in previous.get('records', []):
+        if isinstance(r, dict) and r.get('script') and r['script'] not in have:
+            records.append(r)
+    for script, st in previous.get('scripts', {}).items():
+        if script not in have:
+            status[script] = st
+
 
 def load_out(out_dir: str = OUT_DIR) -> Tuple[List[Record], Dict[str, Any], Dict[str, Any]]:
     """The records of every ``<out_dir>/bench_*.json`` (each with ``script`` added), the
@@ -379,10 +405,16 @@ def make_plots(records: Sequence[Record], plot_dir: str,
 # ---------------------------------------------------------------------------------------- main
 
 def write_report(out_dir: str = OUT_DIR, bench_dir: str = HERE,
-                 readme: Optional[str] = os.path.join(ROOT, 'README.md')) -> Dict[str, Any]:
+                 readme: Optional[str] = os.path.join(ROOT, 'README.md'),
+                 keep: bool = False) -> Dict[str, Any]:
     """results.json, results.md, plots (and the README block when ``readme`` is given) from
-    ``out_dir``; returns the results.json content."""
+    ``out_dir``; with ``keep``, the scripts ``out_dir`` has no results of keep theirs from the
+    existing results.json (:func:`keep_previous`). Returns the results.json content."""
     records, status, header = load_out(out_dir)
+    previous_path = os.path.join(bench_dir, 'results.json')
+    if keep and os.path.exists(previous_path):
+        with open(previous_path) as f:
+            keep_previous(records, status, json.load(f))
     rows = evaluate_goals(records)
     plots = make_plots(records, os.path.join(bench_dir, 'plots'))
     results = {'machine': header, 'generated': time.strftime('%Y-%m-%dT%H:%M:%S%z'),
@@ -413,7 +445,7 @@ def print_summary(res: Dict[str, Any]) -> None:
 
 
 def main() -> None:
-    print_summary(write_report())
+    print_summary(write_report(keep='--keep' in sys.argv[1:]))
 
 
 if __name__ == '__main__':

@@ -4,7 +4,6 @@
 import os
 
 from semantic_mapping import paths
-from semantic_mapping.ros.offline import default_model_path
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
 
@@ -13,8 +12,8 @@ def test_the_environment_variable_wins(monkeypatch, tmp_path):
     monkeypatch.setenv('SEMANTIC_MAPPING_SHARED', str(tmp_path))
     assert paths.shared_dir() == str(tmp_path)
     assert paths.shared_path('data', 'x') == os.path.join(str(tmp_path), 'data', 'x')
-    assert default_model_path() == os.path.join(str(tmp_path), 'models',
-                                                'yolov8n-seg-coco-int8.onnx')
+    assert paths.shared_path(*paths.SHARED_MODEL) == os.path.join(
+        str(tmp_path), 'models', 'yolov8n-seg-coco-int8.onnx')
 
 
 def test_default_is_shared_beside_the_repository(monkeypatch):
