@@ -77,8 +77,8 @@ class ModelLaunchTest(unittest.TestCase):
 
     def _starts_with_default_model(self, name, shared):
         ros = self.session(name, {'SEMANTIC_MAPPING_SHARED': shared})
-        proc = ros.launch('semantic_mapping', 'detection.launch', [], log_name='launch',
-                          cwd=self.tmp)
+        proc = ros.popen(['roslaunch', '--wait', 'semantic_mapping', 'detection.launch'],
+                         log_name='launch', cwd=self.tmp)
         log = ros.log_path('launch')
         deadline = time.monotonic() + self.timeout
         out = ''

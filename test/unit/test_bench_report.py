@@ -99,3 +99,25 @@ def test_readme_block_goes_under_the_heading_when_no_markers(tmp_path):
     text = readme.read_text()
     assert text.index(report.README_BEGIN) < text.index('- typed') < text.index('## Next')
     assert not report.update_readme(str(readme), report.README_BEGIN + '\nT\n' + report.README_END)
+
+
+def test_keep_takes_the_scripts_not_run_from_the_previous_results(tmp_path):
+    out, bench_dir, readme = _fixture(tmp_path)
+    report.write_report(str(out), str(bench_dir), None)       # every script's results
+    for name in os.listdir(str(out)):                        # then only bench_model is run
+        os.remove(str(out / name))
+    _write(str(out), 'bench_model', [record('fp32 session.run, real clip', 'ms', [22.0]),
+                                      record('session.run int8 / fp32, real clip', 'x', [4.0])])
+    kept = report.write_report(str(out), str(bench_dir), None, keep=True)
+    assert {r['script'] for r in kept['records']} == {'bench_world', 'bench_e2e', 'bench_model'}
+    assert kept['scripts']['bench_mapping']['status'] == 'failed'      # kept, as it was
+    goals = {g['what']: g for g in kept['goals']}
+    assert goals['World: update per object, 1000 stored (merge, same side)']['median'] == 2.5
+    assert goals['Detection: session.run int8 / default model, real clip']['median'] == 4.0
+    # a new run of bench_model replaces its old records, never adds to them
+    _write(str(out), 'bench_model', [record('fp32 session.run, real clip', 'ms', [30.0])])
+    again = report.write_report(str(out), str(bench_dir), None, keep=True)
+    model = [r for r in again['records'] if r['script'] == 'bench_model']
+    assert [r['median'] for r in model] == [30.0]
+    plain = report.write_report(str(out), str(bench_dir), None)          # without keep
+    assert {r['script'] for r in plain['records']} == {'bench_model'}

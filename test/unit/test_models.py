@@ -211,21 +211,20 @@ def test_matching_is_per_class_and_greedy_by_box_iou():
     assert (s['confident'], s['confident_agreeing']) == (6, 3)
 
 
-@pytest.mark.parametrize('frame', [0, 252])
+@pytest.mark.parametrize('frame', [228, 252])
 def test_the_default_model_detects_what_the_int8_model_detects(built, int8, frame):
-    """On real frames: every detection that can start a track (score >= 0.5 in either model)
-    is in a pair whose box and mask IoU are both >= 0.9, and nine in ten detections agree.
-    (The models differ by the int8 model's activation quantization: scores move by a few
-    hundredths, so weak detections near conf_threshold may appear in one only; the whole clip's
-    figures are bench/bench_model.py's.)"""
+    """On two real frames (7 detections each, 5 of them able to start a track): the same
+    detections, each pair of the same class with box and mask IoU >= 0.9. (The models differ
+    by the int8 model's activation quantization; on other frames a weak detection near
+    conf_threshold may appear in one model only: the whole clip's figures are
+    bench/bench_model.py's.)"""
     bgr = cv2.imread(require_shared('data', 'redkitchen', 'frame-%06d.color.jpg' % frame))
     rgb = np.ascontiguousarray(bgr[:, :, ::-1])
     q, f = YoloSegmenter(int8), YoloSegmenter(built[1].path)
     cfg = DetectionConfig()
     dq, df = (m.segment(rgb, cfg.conf_threshold, cfg.iou_threshold, cfg.max_detections, None,
                         cfg.mask_threshold, cfg.min_mask_pixels) for m in (q, f))
-    assert len(dq) >= 3 and len(df) >= 3
     fm = match_frame(dq, df)
+    assert fm.same and len(dq) >= 5, fm
     s = summarize([fm], confident=cfg.tracker.new_track_thresh)
-    assert s['confident'] >= 1 and s['confident_agreeing'] == s['confident'], fm
-    assert s['agreeing'] >= 0.9 * max(len(dq), len(df)), fm
+    assert s['confident'] >= 3 and s['confident_agreeing'] == s['confident'], s
