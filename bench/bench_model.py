@@ -89,15 +89,17 @@ def readme_block(s: Dict[str, Any], med: Dict[str, float], p90: Dict[str, float]
              '%.3f (lowest %.3f); largest score difference %.3f. Detections that can start a '
              'track (score ≥ %.2f, `tracker/new_track_thresh`, in either model): %d objects, '
              '%d of them (%.1f %%) in agreeing pairs. Frames whose detections all agree: %d of '
-             '%d. Of the %d detections without a partner, %d score below %.2f (highest %.3f): '
-             'weak detections near `conf_threshold` that the int8 model\'s activation '
-             'quantization moves across it (the weights are the same).'
+             '%d. Of the %d detections without a partner, %d score below %.2f (median %.3f, '
+             'highest %.3f): weak detections that the int8 model\'s activation quantization '
+             '(the weights are the same) moves across `conf_threshold` or past another '
+             'detection in NMS.'
              % (med['int8'] / med['fp32'], med_cpu['int8'] / med_cpu['fp32'], s['pairs'],
                 s['agreeing'], 100.0 * s['agreeing'] / total, s['box_iou_median'],
                 s['box_iou_min'], s['mask_iou_median'], s['mask_iou_min'], s['max_score_diff'],
                 confident, s['confident'], s['confident_agreeing'],
                 100.0 * s['confident_agreeing'] / max(s['confident'], 1), s['frames_same'],
-                s['frames'], len(unmatched), weak, confident, s['max_unmatched_score']),
+                s['frames'], len(unmatched), weak, confident,
+                float(np.median(unmatched)) if unmatched else 0.0, s['max_unmatched_score']),
              '', README_END]
     return '\n'.join(lines)
 

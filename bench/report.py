@@ -110,18 +110,24 @@ GOALS: List[Goal] = [
 
 # ------------------------------------------------------------------------------------ loading
 
-def keep_previous(records: List[Record], status: Dict[str, Any], previous: Dict[str, Any]) -> None:
+def keep_previous(records: List[Record], status: Dict[str, Any],
+                  previous: Dict[str, Any]) -> List[str]:
     """Add to ``records`` / ``status`` the records and status of every script of a previous
     ``results.json`` content (``previous``) that ``records`` has nothing of: a run of some
-    scripts (``python -m bench bench_model --keep``) updates their part and keeps the rest."""
+    scripts (``python -m bench bench_model --keep``) updates their part and keeps the rest.
+    Returns the scripts kept, sorted."""
     have = {r['script'] for r in records} | {s for s, st in status.items()
                                             if st.get('status') != 'ok'}
+    kept = set()
     for r in previous.get('records', []):
         if isinstance(r, dict) and r.get('script') and r['script'] not in have:
             records.append(r)
+            kept.add(r['script'])
     for script, st in previous.get('scripts', {}).items():
         if script not in have:
             status[script] = st
+            kept.add(script)
+    return sorted(kept)
 
 
 def load_out(out_dir: str = OUT_DIR) -> Tuple[List[Record], Dict[str, Any], Dict[str, Any]]:
@@ -288,11 +294,14 @@ def results_markdown(records: Sequence[Record], status: Dict[str, Any], header: 
 
 
 def readme_block(rows: Sequence[Dict[str, Any]], header: Dict[str, Any],
-                 status: Dict[str, Any]) -> str:
+                 status: Dict[str, Any], kept: Sequence[str] = ()) -> str:
     failed = [s for s, st in sorted(status.items()) if st.get('status') != 'ok']
+    when = time.strftime('%Y-%m-%d')
+    if kept:
+        when += '; %s from the run before' % ', '.join('`%s`' % k for k in kept)
     lines = [README_BEGIN, '', 'Last `make bench` (%s): %s. All figures: '
              '[bench/results.md](bench/results.md), plots in `bench/plots/`.'
-             % (time.strftime('%Y-%m-%d'), machine_line(header)), '']
+             % (when, machine_line(header)), '']
     lines += goals_table(rows)
     if failed:
         lines += ['', 'Not run to the end: %s (see bench/results.md).'
@@ -412,9 +421,10 @@ def write_report(out_dir: str = OUT_DIR, bench_dir: str = HERE,
     existing results.json (:func:`keep_previous`). Returns the results.json content."""
     records, status, header = load_out(out_dir)
     previous_path = os.path.join(bench_dir, 'results.json')
+    kept: List[str] = []
     if keep and os.path.exists(previous_path):
         with open(previous_path) as f:
-            keep_previous(records, status, json.load(f))
+            kept = keep_previous(records, status, json.load(f))
     rows = evaluate_goals(records)
     plots = make_plots(records, os.path.join(bench_dir, 'plots'))
     results = {'machine': header, 'generated': time.strftime('%Y-%m-%dT%H:%M:%S%z'),
@@ -430,7 +440,7 @@ def write_report(out_dir: str = OUT_DIR, bench_dir: str = HERE,
     with open(os.path.join(bench_dir, 'results.md'), 'w') as f:
         f.write(results_markdown(records, status, header, rows, plots))
     if readme:
-        update_readme(readme, readme_block(rows, header, status))
+        update_readme(readme, readme_block(rows, header, status, kept))
     return results
 
 

@@ -20,7 +20,7 @@ import unittest
 import rospy
 import rostest
 
-from semantic_mapping.detection.models import DEFAULT_NAME, cache_dir, read_manifest
+from semantic_mapping.detection.models import DEFAULT_NAME, cache_dir, default_model, read_manifest
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.realpath(__file__)), '..'))
 from support.session import RosSession  # noqa: E402
@@ -31,6 +31,7 @@ class ModelLaunchTest(unittest.TestCase):
     def setUpClass(cls):
         cls.timeout = float(rospy.get_param('~exit_timeout', 90.0))
         cls.tmp = tempfile.mkdtemp(prefix='model_launch_test_')
+        default_model()     # what make setup does: the cached export exists and is checked
 
     @classmethod
     def tearDownClass(cls):

@@ -108,7 +108,8 @@ def test_keep_takes_the_scripts_not_run_from_the_previous_results(tmp_path):
         os.remove(str(out / name))
     _write(str(out), 'bench_model', [record('fp32 session.run, real clip', 'ms', [22.0]),
                                       record('session.run int8 / fp32, real clip', 'x', [4.0])])
-    kept = report.write_report(str(out), str(bench_dir), None, keep=True)
+    kept = report.write_report(str(out), str(bench_dir), str(readme), keep=True)
+    assert '`bench_e2e`, `bench_mapping`, `bench_world` from the run before' in readme.read_text()
     assert {r['script'] for r in kept['records']} == {'bench_world', 'bench_e2e', 'bench_model'}
     assert kept['scripts']['bench_mapping']['status'] == 'failed'      # kept, as it was
     goals = {g['what']: g for g in kept['goals']}

@@ -14,4 +14,7 @@
 - :mod:`.draw`: the annotated debug image.
 - :mod:`.export`: a float32 model from a dynamically quantized one (needs the ``onnx`` package;
   ``tools/export_model --dequantize``, the benchmark's fp32 models).
+- :mod:`.models`: which model runs by default (the float32 export of the shared int8 model) and
+  the hash-checked model cache that holds it (``tools/model_cache``, ``make setup``).
+- :mod:`.agreement`: whether two models give the same detections (per-frame matching).
 """

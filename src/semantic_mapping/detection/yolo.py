@@ -150,7 +150,9 @@ class YoloSegmenter:
         if not model_path:
             raise ModelError('no model given; set ~model_path to %s' % EXPECTED)
         if not os.path.isfile(model_path):
-            raise ModelError('model file not found: %s; expected %s' % (model_path, EXPECTED))
+            raise ModelError('model file not found: %s; expected %s (name an existing file in '
+                             '~model_path / --model, or leave it empty for the default model)'
+                             % (model_path, EXPECTED))
         chosen, notes = choose_providers(list(providers), ort.get_available_providers())
         self.notes.extend(notes)
         opts = ort.SessionOptions()
