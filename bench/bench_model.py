@@ -73,9 +73,11 @@ def readme_block(s: Dict[str, Any], med: Dict[str, float], p90: Dict[str, float]
     total = max(s['detections_a'], s['detections_b'], 1)
     weak = sum(1 for v in unmatched if v < confident)
     lines = [README_BEGIN, '',
-             '%s, %d frames, %s input, onnxruntime %s on %s (%s cores; %s):'
+             '%s, %d frames, %s input, onnxruntime %s on %s (%s cores, load average %.1f '
+             'at the start; %s):'
              % (params['clip'], params['frames'], params['input size'], m.get('onnxruntime', '?'),
-                m.get('cpu', '?'), m.get('cores', '?'), time.strftime('%Y-%m-%d')), '',
+                m.get('cpu', '?'), m.get('cores', '?'), params['load average'],
+                time.strftime('%Y-%m-%d')), '',
              '| | int8 (shared model) | default model (fp32 export) |', '|---|---:|---:|',
              '| `session.run` median (p90), wall | %.1f (%.1f) ms | %.1f (%.1f) ms |'
              % (med['int8'], p90['int8'], med['fp32'], p90['fp32']),
@@ -128,6 +130,7 @@ def main() -> None:
     for seg in models.values():      # warm-up: onnxruntime's first runs allocate
         for _ in range(3):
             seg.run(blob0)
+    load = os.getloadavg()[0]
     t_start = time.perf_counter()
     for k, rgb in enumerate(frames):
         blob, lb = models['int8'].preprocess(rgb)
@@ -147,6 +150,7 @@ def main() -> None:
     p90 = {k: float(np.percentile(v, 90)) * 1e3 for k, v in wall.items()}
     med_cpu = {k: float(np.median(v)) * 1e3 for k, v in cpu.items()}
     params = {'clip': 'redkitchen 0-%d' % (len(frames) - 1), 'frames': len(frames),
+              'load average': round(load, 1),
               'input size': '%dx%d' % models['int8'].input_size[::-1],
               'image': '640x480', 'providers': models['fp32'].providers,
               'threads': 'default (%d cores)' % (os.cpu_count() or 0),
