@@ -73,8 +73,8 @@ def readme_block(s: Dict[str, Any], med: Dict[str, float], p90: Dict[str, float]
     total = max(s['detections_a'], s['detections_b'], 1)
     weak = sum(1 for v in unmatched if v < confident)
     lines = [README_BEGIN, '',
-             '%s, %d frames, %s input, onnxruntime %s on %s (%s cores, load average %.1f '
-             'at the start; %s):'
+             '%s, %d frames, %s input, onnxruntime %s on %s (%s cores, load average %s '
+             'from start to end, other jobs included; %s):'
              % (params['clip'], params['frames'], params['input size'], m.get('onnxruntime', '?'),
                 m.get('cpu', '?'), m.get('cores', '?'), params['load average'],
                 time.strftime('%Y-%m-%d')), '',
@@ -145,12 +145,13 @@ def main() -> None:
                                    cfg['min_mask_pixels'])
         matches.append(match_frame(decoded['int8'], decoded['fp32']))
     seconds = time.perf_counter() - t_start
+    load_end = os.getloadavg()[0]
     s = summarize(matches, cfg['tracker']['new_track_thresh'])
     med = {k: float(np.median(v)) * 1e3 for k, v in wall.items()}
     p90 = {k: float(np.percentile(v, 90)) * 1e3 for k, v in wall.items()}
     med_cpu = {k: float(np.median(v)) * 1e3 for k, v in cpu.items()}
     params = {'clip': 'redkitchen 0-%d' % (len(frames) - 1), 'frames': len(frames),
-              'load average': round(load, 1),
+              'load average': '%.1f -> %.1f' % (load, load_end),
               'input size': '%dx%d' % models['int8'].input_size[::-1],
               'image': '640x480', 'providers': models['fp32'].providers,
               'threads': 'default (%d cores)' % (os.cpu_count() or 0),
