@@ -147,12 +147,14 @@ def test_tool_writes_report_and_plots(tmp_path):
     assert rep['per_class_AP']['chair'][3] == pytest.approx(1.0)
     assert rep['per_class_AP']['chair'][4] == pytest.approx(0.5)
     assert rep['matching'].startswith('best')
-    for name in ('map_vs_tau.png', 'prf_vs_tau.png', 'ap_per_class.png', 'topdown.png'):
+    for name in ('map_vs_tau.png', 'prf_vs_tau.png', 'ap_per_class.png', 'topdown.png',
+                 'map_3d.png'):
         with open(str(out / name), 'rb') as f:
             head = f.read(8)
         assert head == b'\x89PNG\r\n\x1a\n' and os.path.getsize(str(out / name)) > 5000
     md = (out / 'report.md').read_text()
     assert '| 0.4 | 0.333 |' in md and '![topdown](topdown.png)' in md
+    assert '![map_3d](map_3d.png)' in md
 
     # --one-to-one is recorded; a missing reference is a clear error, exit status 2
     done = subprocess.run(cmd + ['--one-to-one', '--no-plots'], capture_output=True, text=True,

@@ -9,6 +9,8 @@ the Agg canvas; no pyplot, no display).
   boxes (green: true positive at the focus threshold, red: not).
 - :func:`plot_map_topdown`: a saved map without ground truth (e.g. real data), each object's
   cloud and box outline in its class's colour, seen along any "up" direction.
+- ``map_3d.png``: the map in 3D over the reference cloud from two viewpoints
+  (:func:`semantic_mapping.eval.render.render_map_3d`, in the colours RViz shows).
 
 Every top-down picture projects world points, metres, onto the plane normal to "up" with
 :func:`topdown_basis`.
@@ -25,6 +27,7 @@ from matplotlib.figure import Figure
 
 from semantic_mapping.eval.evaluate import EvalResult
 from semantic_mapping.eval.labelcloud import LabelBox
+from semantic_mapping.eval.render import render_map_3d
 
 #: Most reference points drawn in the top-down picture (an even subsample beyond that).
 MAX_REFERENCE_POINTS = 200000
@@ -247,9 +250,9 @@ def plot_map_topdown(objects: Sequence[Any], path: str, title: str,
 
 
 def write_plots(res: EvalResult, out_dir: str, reference: Optional[np.ndarray] = None) -> Dict[str, str]:
-    """All four PNGs into ``out_dir``; returns name -> path.
+    """All five PNGs into ``out_dir``; returns name -> path.
 
-    ``reference`` is the (N, 3) reference cloud for the top-down picture; default:
+    ``reference`` is the (N, 3) reference cloud for the top-down and the 3D picture; default:
     ``res.reference``, else the union of the ground-truth clouds.
     """
     if reference is None:
@@ -262,4 +265,8 @@ def write_plots(res: EvalResult, out_dir: str, reference: Optional[np.ndarray] =
         'prf_vs_tau': plot_prf_vs_tau(res, os.path.join(out_dir, 'prf_vs_tau.png')),
         'ap_per_class': plot_ap_per_class(res, os.path.join(out_dir, 'ap_per_class.png')),
         'topdown': plot_topdown(res, np.asarray(reference), os.path.join(out_dir, 'topdown.png')),
+        'map_3d': render_map_3d(res.predictions, os.path.join(out_dir, 'map_3d.png'),
+                                np.asarray(reference),
+                                '%d map objects over the reference cloud (grey), two views'
+                                % len(res.predictions)),
     }

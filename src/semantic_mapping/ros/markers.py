@@ -1,12 +1,11 @@
 """RViz output of the world map: box edges and labels (MarkerArray), a class-coloured cloud.
 
-Colours come from the label (a fixed palette indexed by a CRC32 of the name), so a class keeps
-its colour across runs and nodes.
+Colours come from the label (:func:`semantic_mapping.colours.class_colour`: a fixed palette
+indexed by a CRC32 of the name), so a class keeps its colour across runs, nodes and pictures.
 """
 
 from __future__ import annotations
 
-import zlib
 from typing import Iterable, List, Sequence, Tuple
 
 import numpy as np
@@ -14,28 +13,16 @@ from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from semantic_mapping.colours import PALETTE, class_colour  # noqa: F401 (re-exported)
 from semantic_mapping.types import ObjectRecord, OrientedBox
 
 BOX_NS = 'boxes'
 LABEL_NS = 'labels'
 
-# 20 well-separated colours (0..255)
-PALETTE = np.array([
-    [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
-    [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207],
-    [174, 199, 232], [255, 187, 120], [152, 223, 138], [255, 152, 150], [197, 176, 213],
-    [196, 156, 148], [247, 182, 210], [199, 199, 199], [219, 219, 141], [158, 218, 229]],
-    dtype=np.uint8)
-
 # the 12 edges of a box as pairs of corner indices; corner i has sign bits (x, y, z) of i
 _EDGES = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7],
                    [0, 4], [1, 5], [2, 6], [3, 7]])
 _SIGNS = np.array([[(i >> 2) & 1, (i >> 1) & 1, i & 1] for i in range(8)], dtype=np.float64) - 0.5
-
-
-def class_colour(label: str) -> np.ndarray:
-    """(3,) uint8 RGB of a class name (stable across runs)."""
-    return PALETTE[zlib.crc32(label.encode('utf-8')) % len(PALETTE)]
 
 
 def box_corners(box: OrientedBox) -> np.ndarray:
