@@ -25,30 +25,45 @@ APT_PKGS := ros-core rosbash rosout catkin ros-message-generation ros-message-ru
 	libvisualization-msgs-dev \
 	python3-venv python3-dev python3-yaml build-essential cmake
 
+# RViz under a virtual X server: make screenshot and the rviz rostest of make test (not make setup)
+VIEW_APT_PKGS := rviz python3-rviz xvfb
+
 PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard msg/*.msg srv/*.srv)
 
-.PHONY: help setup apt venv links build test py38 demo eval-real bench stress clean
+.PHONY: help setup apt apt-view venv links build test py38 demo eval-real screenshot pictures \
+	bench stress clean
 
 help:
 	@echo "make demo   - run the pipeline on the built-in data (does set-up first)"
 	@echo "make test   - unit tests, rostests and the Python 3.8 check (does set-up first)"
 	@echo "make setup  - apt packages, .venv, catkin workspace in .ws (idempotent)"
 	@echo "make eval-real - map the shared real clip (ONNX detector) and score it against its annotation"
+	@echo "make screenshot - the shipped RViz config in real RViz (Xvfb) during the demo bag, checked"
+	@echo "make pictures - the README's RViz screenshot and detector view (docs/)"
 	@echo "make bench  - benchmarks (results in bench/)"
 	@echo "make stress - long fault, load and replay runs (minutes; results in stress/out/)"
 
 setup: apt venv build
 
-# Debian's ROS 1 packages; skipped when every one is installed already.
+# apt-get install the Debian packages $(1); skipped when every one is installed already.
+define apt_install
+@missing=$$(dpkg-query -W -f='$${Package} $${Status}\n' $(1) 2>/dev/null \
+    | awk '$$4 == "installed" {print $$1}' | sort | comm -13 - <(tr ' ' '\n' <<< "$(1)" | sed '/^$$/d' | sort)); \
+if [ -n "$$missing" ]; then \
+  echo "installing Debian packages: $$missing"; \
+  SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+  $$SUDO apt-get update -q && \
+  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $(1); \
+fi
+endef
+
+# Debian's ROS 1 packages.
 apt:
-	@missing=$$(dpkg-query -W -f='$${Package} $${Status}\n' $(APT_PKGS) 2>/dev/null \
-	    | awk '$$4 == "installed" {print $$1}' | sort | comm -13 - <(tr ' ' '\n' <<< "$(APT_PKGS)" | sed '/^$$/d' | sort)); \
-	if [ -n "$$missing" ]; then \
-	  echo "installing Debian packages: $$missing"; \
-	  SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
-	  $$SUDO apt-get update -q && \
-	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $(APT_PKGS); \
-	fi
+	$(call apt_install,$(APT_PKGS))
+
+# RViz, its Python bindings and Xvfb (make screenshot, make test's rviz rostest).
+apt-view:
+	$(call apt_install,$(VIEW_APT_PKGS))
 
 venv: $(STAMPS)/venv
 
@@ -79,7 +94,7 @@ $(STAMPS)/build: $(STAMPS)/venv $(PKG_SOURCES) | links
 	    || { tail -40 $(WS)/build.log; exit 1; }
 	@touch $@
 
-test: setup
+test: setup apt-view
 	$(RUN) $(PY) -m pytest -q test/unit
 	$(RUN) $(ROOT)/scripts/run_rostests.sh
 	$(MAKE) --no-print-directory py38
@@ -99,6 +114,16 @@ demo: setup
 # against data/redkitchen/annotations.json (make eval-real UPDATE=1 also rewrites the README's table).
 eval-real: setup
 	$(RUN) $(PY) $(ROOT)/scripts/eval_real.py $(if $(UPDATE),--update-readme)
+
+# The shipped RViz config in RViz under Xvfb while the pipeline maps the demo bag (recorded
+# once, as make demo does): screenshot and checks in demo_output/rviz/, the README's docs/rviz.png.
+screenshot: setup apt-view
+	$(RUN) $(PY) $(ROOT)/scripts/screenshot.py --docs
+
+# The README's live pictures: the RViz screenshot and one real frame through the detector.
+# (The 3D pictures of the maps come with their figures: make demo / eval-real with UPDATE=1.)
+pictures: screenshot
+	$(RUN) $(PY) $(ROOT)/scripts/detector_view.py --docs
 
 bench: setup
 	$(RUN) $(PY) -m bench

@@ -28,6 +28,10 @@ CONVERTER_CODE = (('tools', 'frames_to_bag'),
                   ('src', 'semantic_mapping', 'camera', 'config.py'),
                   ('src', 'semantic_mapping', 'ros', 'bag_writer.py'))
 
+#: ``make demo``'s recording, (scene, seconds, rate in Hz): the lab scene for one loop of the
+#: camera's path at 30 Hz (``scripts/demo.py``'s defaults; ``make screenshot`` replays it too)
+DEMO_BAG = ('lab', 40.0, 30.0)
+
 
 def run_tool(name: str, args: Sequence[str], timeout: float, quiet: bool = True) -> None:
     """Run ``tools/<name> args...`` with this interpreter.

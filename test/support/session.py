@@ -169,14 +169,16 @@ class RosSession:
 
     def popen(self, cmd: Sequence[str], log_name: Optional[str] = None,
               **kwargs) -> subprocess.Popen:
-        """Start ``cmd`` in its own process group; output goes to ``<ROS_LOG_DIR>/<log_name>.out``
-        unless ``stdout`` is given."""
+        """Start ``cmd`` in its own process group with the session's environment (or ``env``,
+        e.g. the session's with ``DISPLAY`` added); output goes to
+        ``<ROS_LOG_DIR>/<log_name>.out`` unless ``stdout`` is given."""
         if 'stdout' not in kwargs:
             name = log_name or os.path.basename(cmd[0])
             kwargs['stdout'] = open(self.log_path(name), 'ab')
             kwargs.setdefault('stderr', subprocess.STDOUT)
         kwargs.setdefault('stdin', subprocess.DEVNULL)
-        p = subprocess.Popen(list(cmd), env=self.env, start_new_session=True, **kwargs)
+        env = kwargs.pop('env', self.env)
+        p = subprocess.Popen(list(cmd), env=env, start_new_session=True, **kwargs)
         self._procs.append(p)
         return p
 
