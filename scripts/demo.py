@@ -33,6 +33,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'test'))      # the development tooling, test/support
 
 from support import bags  # noqa: E402
+from support.pictures import docs_picture  # noqa: E402
 from support.readme import update_section  # noqa: E402
 from support.session import RosSession  # noqa: E402
 from support.world_client import WorldClient  # noqa: E402
@@ -44,7 +45,7 @@ README_END = '<!-- demo results: end -->'
 
 #: the default recording: the lab scene, default seed and noise (config/sim.yaml), 40 s at 30 Hz
 #: (one loop of the camera's path: every object is seen)
-DEFAULT_SECONDS = 40.0
+DEFAULT_SECONDS = bags.DEMO_BAG[1]
 
 
 def log(msg: str) -> None:
@@ -161,7 +162,8 @@ def evaluate(map_dir: str, gt_dir: str, report_dir: str) -> dict:
     print('report and plots:')
     for name in sorted(written):
         print('  %-10s %s' % (name, os.path.relpath(written[name], ROOT)))
-    return {'mAP': focus.mAP, 'mLP': focus.mLP, 'report': written['markdown']}
+    return {'mAP': focus.mAP, 'mLP': focus.mLP, 'report': written['markdown'],
+            'map_3d': written['map_3d']}
 
 
 def camera_up(bag: str) -> "np.ndarray":
@@ -227,9 +229,11 @@ def run_offline(bag: str, out_dir: str, preset: str = 'exact') -> None:
                                      '--preset', preset], timeout=1800, quiet=False)
 
 
-def update_readme(report_md: str, intro: str, appendix: str) -> None:
+def update_readme(report_md: str, intro: str, appendix: str, map_3d: str) -> None:
     """Replace the README's generated results section (between the markers) with ``intro``,
-    the evaluation report without its plots, and ``appendix``."""
+    the evaluation report without its plots, and ``appendix``; and the README's picture of the
+    map, ``docs/map3d_sim.png``, with ``map_3d`` (a report's PNG: the offline map's with
+    ``--compare-offline``, which is the same every run, else the live map's)."""
     body = open(report_md, encoding='utf-8').read()
     body = re.sub(r'^# .*\n', '', body, count=1)
     body = body.split('\n## Plots', 1)[0].replace('\n## ', '\n#### ')
@@ -241,6 +245,7 @@ def update_readme(report_md: str, intro: str, appendix: str) -> None:
         log('README.md results section updated')
     else:
         log('README.md has no demo results markers (or they hold this already); not updated')
+    log('README picture %s' % os.path.relpath(docs_picture(map_3d, 'map3d_sim.png'), ROOT))
 
 
 # ---------------------------------------------------------------------------------- main
@@ -294,11 +299,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                               os.path.relpath(gt_dir, ROOT)))
             summary = evaluate(map_dir, gt_dir, report_dir)
             extra = ''
+            picture = summary['map_3d']
             if args.compare_offline:
                 off_dir = os.path.join(OUT, 'offline_map')
                 run_offline(bag, off_dir)
                 print('\n== offline map')
                 off = evaluate(off_dir, gt_dir, os.path.join(OUT, 'offline_report'))
+                picture = off['map_3d']     # the same bag, the same map every run
                 table = compare_maps(map_dir, off_dir)
                 extra = ('\n#### Live pipeline vs offline_mapper on the same bag\n\n%s\n'
                          'offline map at tau = 0.4: mAP %.3f, mLP %.3f (live: %.3f, %.3f)\n'
@@ -330,7 +337,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                               'Lab scene, %g s at %g Hz, noise `realsense`, ground-truth detector, '
                               'live pipeline (`rosbag play --clock -r %g`), %s.'
                               % (args.seconds, args.sim_rate, rate, time.strftime('%Y-%m-%d')),
-                              extra)
+                              extra, picture)
     except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
         print('demo FAILED: %s' % exc, file=sys.stderr)
         return 1

@@ -13,8 +13,9 @@ Steps, each cached in ``demo_output/real/`` where its input did not change:
    and checked in plain terms (``semantic_mapping.eval.sanity``: box lengths per class, one
    dining table, each chair once and in its place).
 
-Prints the table, the checks and every map object; writes ``demo_output/real/report/`` and
-``real.json``; ``--update-readme`` rewrites the README's generated real-data section.
+Prints the table, the checks and every map object; writes ``demo_output/real/report/`` (with
+``map_3d.png``, the map in 3D over the reference cloud) and ``real.json``; ``--update-readme``
+rewrites the README's generated real-data section and its picture, ``docs/map3d_real.png``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'test'))      # the development tooling, test/support
 
 from support import bags  # noqa: E402
+from support.pictures import docs_picture  # noqa: E402
 from support.readme import update_section  # noqa: E402
 
 from semantic_mapping.eval.evaluate import EvalConfig, evaluate_files  # noqa: E402
@@ -130,6 +132,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if update_section(os.path.join(ROOT, 'README.md'), README_BEGIN, README_END, block,
                           heading='#### Real data results (generated)'):
             log('README.md real-data section updated')
+        log('README picture %s' % os.path.relpath(
+            docs_picture(written['map_3d'], 'map3d_real.png'), ROOT))
     return 0
 
 

@@ -336,7 +336,7 @@ def capture(ros: RosSession, bag: str, out_dir: str, rate: float = 1.0,
     from support.world_client import WorldClient
     world = WorldClient(timeout=60.0)
     buffer = tf2_ros.Buffer(cache_time=rospy.Duration(60.0))
-    tf2_ros.TransformListener(buffer)
+    listener = tf2_ros.TransformListener(buffer)     # fills ``buffer`` from /tf while it lives
     time.sleep(2.0)     # RViz's subscriptions connect
     cmd = ['rosbag', 'play', '--clock', '-q', '-r', str(rate)]
     if play_seconds > 0:
@@ -352,6 +352,7 @@ def capture(ros: RosSession, bag: str, out_dir: str, rate: float = 1.0,
                 tf2_ros.ExtrapolationException) as exc:
             tf_error = str(exc)
         time.sleep(0.5)
+    listener.unregister()
     if play.returncode != 0:
         raise RuntimeError('rosbag play exited with %d; see %s'
                            % (play.returncode, ros.log_path('rosbag_play')))

@@ -78,14 +78,14 @@ def _draw(ax, objects: Sequence[Any], reference: Optional[np.ndarray], bounds: n
     if reference is not None and len(reference):
         ref = _subsample(reference, MAX_REFERENCE_POINTS)
         ref = ref[((ref >= lo) & (ref <= hi)).all(axis=1)]
-        ax.scatter(ref[:, 0], ref[:, 1], ref[:, 2], s=0.3, c='0.72', linewidths=0,
+        ax.scatter(ref[:, 0], ref[:, 1], ref[:, 2], s=0.25, c='0.72', linewidths=0,
                    depthshade=False, rasterized=True)
     for o in objects:
         colour = class_colour(str(o.label)) / 255.0
         alpha = 1.0 if getattr(o, 'confirmed', True) else 0.4
         p = _subsample(o.points, MAX_OBJECT_POINTS)
         if p.shape[0]:
-            ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=1.5, color=colour, alpha=alpha,
+            ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=3.0, color=colour, alpha=alpha,
                        linewidths=0, depthshade=False, rasterized=True)
         box = getattr(o, 'box', None)
         if box is None:
