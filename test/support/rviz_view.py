@@ -25,6 +25,7 @@ module's docstring); they are plain functions on it, tested without RViz.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import os
 import select
@@ -309,7 +310,6 @@ def capture(ros: RosSession, bag: str, out_dir: str, rate: float = 1.0,
     Raises:
         RuntimeError: Xvfb, RViz or ``rosbag play`` failed.
     """
-    import importlib.util
     if shutil.which('Xvfb') is None or importlib.util.find_spec('rviz') is None:
         raise RuntimeError('RViz under Xvfb needs the Debian packages %s: make apt-view'
                            % ', '.join(APT_PACKAGES))
