@@ -388,3 +388,62 @@ def test_pieces_and_weak_cells_are_the_same_on_the_dense_and_the_sparse_path(mon
         pairs = set(zip(dense[0].tolist(), sparse[0].tolist()))   # the same partition
         assert len(pairs) == len(set(dense[0].tolist())) == len(set(sparse[0].tolist()))
         np.testing.assert_array_equal(dense[1], sparse[1])
+
+
+# ------------------------------------------------------------- one table, seen end by end
+
+LONG_TABLE = surface([0.0, 0.0, 0.375], (2.0, 0.8, 0.75), sides=[(2, 1), (1, -1), (0, -1)])
+LEFT_END = LONG_TABLE[LONG_TABLE[:, 0] < -0.7]
+RIGHT_END = LONG_TABLE[LONG_TABLE[:, 0] > 0.7]
+
+
+def test_a_tracked_view_finds_its_object_beyond_the_search_radius():
+    """The tracker follows a 2 m table while the view slides from one end to the other: the
+    two views' centroids lie 1.7 m apart, beyond ``search_radius`` (1 m) but within the
+    table's class size (3 m), so the second view still goes to the track's object."""
+    ends = np.linalg.norm(LEFT_END.mean(axis=0) - RIGHT_END.mean(axis=0))
+    assert ends > WorldConfig().search_radius
+    w = WorldModel(WorldConfig())
+    w.update([obs(LEFT_END, 'dining table', track_id=4, class_id=60)], stamp=0.0)
+    r = w.update([obs(RIGHT_END, 'dining table', track_id=4, class_id=60)], stamp=0.1)
+    assert r.merged == [1] and len(w) == 1
+    assert longest(w.get(1)) > 1.9
+    # not for another track, nor without the size prior (no class size to bound the search)
+    for cfg, kw in ((WorldConfig(), {'track_id': 5}), (WorldConfig(size_prior=False), {})):
+        w = WorldModel(cfg)
+        w.update([obs(LEFT_END, 'dining table', track_id=4, class_id=60)], stamp=0.0)
+        args = dict({'track_id': 4}, **kw)
+        assert w.update([obs(RIGHT_END, 'dining table', class_id=60, **args)],
+                        stamp=0.1).inserted and len(w) == 2
+    # the track's object must still fit the class with the view: a cup's track is looked
+    # for within 0.3 m only
+    assert reid.track_radius(prepare(obs(CUP, 'cup', track_id=1, class_id=41),
+                                     WorldConfig(), set()), WorldConfig()) == 1.0
+
+
+def test_a_small_fragment_inside_a_view_of_its_label_is_fused_with_the_match():
+    """A table first seen as a corner at the image border, then whole: the whole view has far
+    more cells than the corner (``max_size_ratio``), so it starts an object of its own; the
+    next whole view matches that one and holds the corner, which is fused into it."""
+    corner = LONG_TABLE[(LONG_TABLE[:, 0] < -0.75) & (LONG_TABLE[:, 1] < -0.2)
+                        & (LONG_TABLE[:, 2] > 0.6)]
+    cfg = WorldConfig()
+    w = WorldModel(cfg)
+    w.update([obs(corner, 'dining table', track_id=1, class_id=60)], stamp=0.0)
+    small = w.objects()[0]
+    assert occupancy.voxel_keys(LONG_TABLE, 0.05).size > cfg.max_size_ratio * small.keys.size
+    assert w.update([obs(LONG_TABLE, 'dining table', track_id=2, class_id=60)],
+                    stamp=5.0).inserted and len(w) == 2
+    r = w.update([obs(LONG_TABLE, 'dining table', track_id=2, class_id=60)], stamp=5.1)
+    assert r.merged == [2] and r.fused == [1] and len(w) == 1
+    off = WorldModel(WorldConfig(fuse_fragments=False))
+    for t, tid in ((0.0, 1), (5.0, 2), (5.1, 2)):
+        view = corner if tid == 1 else LONG_TABLE
+        off.update([obs(view, 'dining table', track_id=tid, class_id=60)], stamp=t)
+    assert len(off) == 2
+    # another label's small object inside the view is never a fragment of it
+    w = WorldModel(cfg)
+    w.update([obs(CUP + [0.0, 0.0, 0.0], 'cup', class_id=41)], stamp=0.0)
+    w.update([obs(LONG_TABLE, 'dining table', track_id=2, class_id=60)], stamp=5.0)
+    assert not w.update([obs(LONG_TABLE, 'dining table', track_id=2, class_id=60)],
+                        stamp=5.1).fused and len(w) == 2

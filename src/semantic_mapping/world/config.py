@@ -67,8 +67,9 @@ class WorldConfig:
             the object it could have seen (``local``).
         dice_tolerance: an observation cell is shared when an object cell lies within this many
             cells (``local``; 0 = same cell), absorbing depth noise at cell borders.
-        track_gap: an observation goes to the object with its track ID (same label, within
-            ``search_radius``) when that object was seen at most this many seconds before;
+        track_gap: an observation goes to the object with its track ID (same label, its
+            centroid within ``search_radius`` or, with ``size_prior``, within the class's
+            ``class_max_size``) when that object was seen at most this many seconds before;
             0 = track IDs are not used for re-identification.
         fuse_fragments: when one observation matches several objects of its label, they are
             fused into one (fragments of one object that this view connects), unless a check

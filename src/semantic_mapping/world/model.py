@@ -186,8 +186,10 @@ class WorldModel:
 
     def _candidates(self, ob: Observation) -> List[reid.Candidate]:
         """The objects within ``search_radius`` of the observation's centroid and their
-        distances, metres (map order)."""
-        ids, dist = self._index.near(ob.centroid, self.cfg.search_radius)
+        distances, metres (map order); for a tracked observation, within
+        :func:`~semantic_mapping.world.reid.track_radius` (the object its track followed may
+        lie farther; only that one may match beyond ``search_radius``)."""
+        ids, dist = self._index.near(ob.centroid, reid.track_radius(ob, self.cfg))
         return [(self._objects[oid], d) for oid, d in zip(ids.tolist(), dist.tolist())]
 
     def _match_frame(self, prepared: Sequence[Optional[Observation]]

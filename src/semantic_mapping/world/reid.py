@@ -22,7 +22,9 @@ everything near it. The safeguards, each with its switch in :class:`WorldConfig`
 - ``symmetric_dice``: the local Dice counts shared cells from both sides, so a view that only
   surrounds a small object does not score as if it covered it;
 - ``max_size_ratio``: a view with far more cells than the object does not match it by the
-  Dice (the object would be a small part of what the view saw);
+  Dice (the object would be a small part of what the view saw); an object of the view's own
+  label lying inside the view is a fragment of it, fused with the view's match under the
+  fusion checks (a table first seen as a corner, then whole);
 - ``size_prior``: a track match whose union with the object would be longer than the class
   allows is not trusted (a switched track ID), and such fusions are refused;
 - ``fuse_requires_contact``, ``keep_apart_coobserved``: fragments are fused only when they
@@ -84,6 +86,34 @@ def overlap(ob: Observation, obj: MappedObject, near: Optional[np.ndarray],
     return (shared + shared_part) / float(ob.keys.size + part.size)
 
 
+#: A same-label object with at least this share of its cells inside a view (grown by
+#: ``dice_tolerance``) is a fragment of what the view saw, even when the view is too large
+#: to match it by the Dice (``max_size_ratio``).
+CONTAINED_SHARE = 0.5
+
+
+def track_radius(ob: Observation, cfg: WorldConfig) -> float:
+    """How far (metres, between centroids) the candidates of an observation are looked for:
+    ``search_radius``, or for a tracked observation (``track_gap`` on, track ID >= 0) at
+    least the largest size of its class (``class_max_size``, with ``size_prior``): two views
+    of one object have their centroids within the object's extent, and the tracker's object
+    may lie beyond ``search_radius`` (a table seen first at one end, then at the other)."""
+    r = cfg.search_radius
+    if cfg.track_gap > 0 and ob.track_id >= 0:
+        limit = cfg.max_size(ob.label)
+        if math.isfinite(limit):
+            r = max(r, limit)
+    return r
+
+
+def contained_share(obj: MappedObject, ob_grown: np.ndarray) -> float:
+    """Share (0..1) of the object's cells inside ``ob_grown`` (a view's sorted unique cells,
+    grown by the Dice tolerance)."""
+    if obj.keys.size == 0:
+        return 0.0
+    return float(np.count_nonzero(occupancy.contains(ob_grown, obj.keys))) / obj.keys.size
+
+
 def track_plausible(ob: Observation, obj: MappedObject, cfg: WorldConfig) -> bool:
     """``size_prior``: True when the object with the observation added would still fit its
     class (:func:`semantic_mapping.world.prior.union_extent` of the object's box and the
@@ -123,7 +153,11 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
     chair). Otherwise the static object with the highest Dice above the label-dependent
     threshold (ties: the nearest); another label is compared by the global Dice with
     ``cross_label_dice: global``, and an object with fewer than 1 / ``max_size_ratio`` of the
-    view's cells is not matched by the Dice.
+    view's cells is not matched by the Dice; such an object of the view's label with at
+    least :data:`CONTAINED_SHARE` of its cells inside the view (grown by ``dice_tolerance``)
+    is a fragment of what the view saw and is returned among the fragments to fuse. Only the
+    tracked object may lie farther than ``search_radius`` (candidates come from
+    :func:`track_radius`).
     """
     if not candidates:
         return None, []
@@ -149,7 +183,16 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
                 and ob.stamp - obj.last_seen <= cfg.track_gap and d < tracked_d \
                 and track_plausible(ob, obj, cfg):
             tracked, tracked_d, tracked_label = obj.id, d, obj.label
+        if d > cfg.search_radius:
+            continue                    # looked up for the track only (track_radius)
         if cfg.max_size_ratio > 0 and ob.keys.size > cfg.max_size_ratio * obj.keys.size:
+            # too small a part of the view to match it; of the view's label and inside it,
+            # a fragment of what the view saw (fused with the match, fusion_refusal checks)
+            if same_label and cfg.fuse_fragments and contained_share(
+                    obj, ob_grown if ob_grown is not None
+                    else occupancy.dilate_keys(ob.keys, cfg.dice_tolerance)) \
+                    >= CONTAINED_SHARE:
+                same.append(obj.id)
             continue
         if same_label or cfg.cross_label_dice == 'local':
             dice = overlap(ob, obj, near, cfg.dice_tolerance, ob_grown)
