@@ -168,7 +168,9 @@ def test_the_onnx_backend_loads_the_default_model_when_none_is_named(monkeypatch
     assert sha256_file(backend.resolved.path) == built[1].sha256       # same bytes every time
     assert 'default model' in backend.describe() and 'float32 export of' in backend.describe()
     named = make_backend(DetectionConfig(model_path=int8))
-    assert named.resolved.path == os.path.abspath(int8) and int8 in named.describe()
+    assert named.resolved.path == os.path.abspath(int8)
+    # the log names the file it loaded (symlinks resolved: ../shared may be one)
+    assert os.path.realpath(int8) in named.describe()
 
 
 # ---------------------------------------------------------------------------------- agreement
