@@ -11,6 +11,7 @@
 """
 
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -98,7 +99,10 @@ class ModelLaunchTest(unittest.TestCase):
         path = os.path.join(cache_dir(), DEFAULT_NAME)
         out = self._starts_with_default_model('plain', None)
         source = read_manifest(path)['source']
-        self.assertIn('float32 export of %s' % source, out)
+        logged = re.search(r'float32 export of (\S+) ', out)
+        self.assertIsNotNone(logged, out[-3000:])
+        # the same file, whichever checkout (or symlink to ../shared) built the cache
+        self.assertEqual(os.path.realpath(logged.group(1)), os.path.realpath(source))
 
     def test_an_intact_cached_export_is_used_without_the_shared_model(self):
         out = self._starts_with_default_model('noshared', os.path.join(self.tmp, 'nowhere'))
