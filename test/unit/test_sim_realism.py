@@ -12,17 +12,17 @@ import pytest
 
 from semantic_mapping.eval.labelcloud import LabelBox
 from semantic_mapping.geometry import CameraIntrinsics
-from semantic_mapping.sim.realism import (RealismStats, RecallStats, box_instance_image,
-                                          far_behind_counts, fit_size_score)
+from semantic_mapping.sim.realism import (ReachStats, RealismStats, RecallStats,
+                                          box_instance_image, far_behind_counts, fit_size_score)
 from semantic_mapping.types import Instance
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
 
 
-def _inst(label, box, mask=None, score=0.5):
+def _inst(label, box, mask=None, score=0.5, track_id=-1):
     x, y, w, h = box
     return Instance(class_id=0, label=label, score=score, box=box,
-                    mask=np.ones((h, w), bool) if mask is None else mask)
+                    mask=np.ones((h, w), bool) if mask is None else mask, track_id=track_id)
 
 
 def test_far_behind_share_counts_the_background_seen_through_a_mask():
@@ -82,6 +82,39 @@ def test_recall_counts_found_missed_and_other_class():
     assert scores[0] == pytest.approx(0.7) and np.isnan(scores[1])
 
 
+def test_reach_counts_only_published_detections_with_depth():
+    truth = np.zeros((50, 50), np.int32)
+    truth[0:20, 0:20] = 57001      # chair, 400 px
+    truth[30:50, 30:50] = 57002    # chair, 400 px: its depth is beyond the range
+    truth[0:20, 30:50] = 61003     # table, 400 px: detected, never published
+    labels = {57001: 'chair', 57002: 'chair', 61003: 'dining table'}
+    depth = np.full((50, 50), 2000, np.uint16)
+    depth[30:50, 30:50] = 9000
+    r = ReachStats(min_depth=0.1, max_depth=6.0)
+    for _ in range(3):
+        r.add_frame(truth, labels, depth, [
+            _inst('chair', (0, 0, 20, 20), track_id=1),
+            _inst('chair', (30, 30, 20, 20), track_id=2),
+            _inst('dining table', (30, 0, 20, 20)),                 # track_id -1: held back
+            _inst('cup', (0, 0, 20, 20), track_id=3)])              # another class: no
+    assert r.published == {57001: 3, 57002: 3} and r.mapped == {57001: 3}
+    s = r.summary(confirm=3)
+    assert s['classes']['chair'] == {'objects': 2, 'visible': 2, 'published': 2,
+                                     'reachable': 1, 'ceiling': 0.5}
+    assert s['classes']['dining table']['published'] == 0
+    assert s['ceiling_mAP'] == pytest.approx(0.25)
+    assert r.summary(confirm=4)['classes']['chair']['reachable'] == 0
+    # the annotation's objects count even when never seen
+    s = r.summary(confirm=3, annotated={'chair': 2, 'dining table': 1, 'tv': 1})
+    assert s['classes']['tv'] == {'objects': 1, 'visible': 0, 'published': 0, 'reachable': 0,
+                                  'ceiling': 0.0}
+    assert s['ceiling_mAP'] == pytest.approx(0.5 / 3)
+    # a detection covering less than half of the object does not publish it
+    r = ReachStats(min_depth=0.1, max_depth=6.0)
+    r.add_frame(truth, labels, depth, [_inst('chair', (0, 0, 20, 8), track_id=1)])
+    assert not r.published
+
+
 def test_score_fit_recovers_the_model_from_detections_and_misses():
     rng = np.random.default_rng(0)
     L = rng.uniform(10, 300, 4000)
@@ -122,6 +155,8 @@ def test_mask_realism_cli_measures_both_presets(small_bag, tmp_path):
     assert all(c['score_p50'] == 1.0 for c in ex['classes'].values())
     assert all(c['score_p50'] < 1.0 for c in re_['classes'].values())
     assert ex['recall']['all']['found'] == 1.0 and re_['recall']['all']['found'] < 1.0
+    assert ex['reach']['ceiling_mAP'] >= re_['reach']['ceiling_mAP']
+    assert 0.0 < ex['reach']['ceiling_mAP'] <= 1.0 and ex['reach']['confirm'] == 3
     assert 'behind the mask' in open(str(tmp_path / 'mask_realism.md')).read()
     bad = subprocess.run([sys.executable, os.path.join(ROOT, 'tools', 'mask_realism')],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=60)

@@ -314,3 +314,105 @@ class RecallStats:
         rows = [r for k, v in self.rows.items() if labels is None or k in labels for r in v]
         a = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
         return a[:, 0], a[:, 3]
+
+
+class ReachStats:
+    """Which objects a detector can bring to the map at all: the ceiling of any mapping.
+
+    An object (one value of a ground-truth instance image) is *published* in a frame when a
+    tracked detection of its class (``track_id`` >= 0: what the detection node publishes)
+    covers at least ``cover`` of its visible pixels, and *mapped* in that frame when at least
+    ``min_valid`` of the covered pixels have depth within [``min_depth``, ``max_depth``] (the
+    mapping node's range; without depth a detection gives no points). An object mapped in
+    fewer than ``confirm`` frames (the world's ``confirm_detections``) can never be a confirmed
+    map object, whatever re-identification does. With every reachable object mapped perfectly
+    and nothing else, a class's AP is its reachable share: :meth:`summary` gives that ceiling
+    per class and its class mean (the evaluation's mAP).
+
+    Attributes:
+        seen: value -> label of every object that appeared in a truth image.
+        visible, published, mapped: value -> frames (visible: >= ``min_visible`` pixels).
+    """
+
+    def __init__(self, min_depth: float, max_depth: float, min_visible: int = MIN_VISIBLE_PIXELS,
+                 cover: float = COVER_SHARE, min_valid: int = MIN_VALID_PIXELS):
+        self.min_depth, self.max_depth = float(min_depth), float(max_depth)
+        self.min_visible, self.cover, self.min_valid = int(min_visible), float(cover), \
+            int(min_valid)
+        self.seen: Dict[int, str] = {}
+        self.visible: Dict[int, int] = collections.Counter()
+        self.published: Dict[int, int] = collections.Counter()
+        self.mapped: Dict[int, int] = collections.Counter()
+
+    def add_frame(self, truth: np.ndarray, labels: Dict[int, str], depth: np.ndarray,
+                  tracked: Sequence[Instance]) -> None:
+        """One frame: (H, W) integer truth image (0 = none), the label of each value, the
+        (H, W) depth (uint16 mm or float m, registered to the truth) and the tracker's
+        output (instances; ``track_id`` -1 = not published)."""
+        values, counts = np.unique(truth, return_counts=True)
+        nz = values != 0
+        values, counts = values[nz], counts[nz]
+        for v in values.tolist():
+            if int(v) in labels:
+                self.seen.setdefault(int(v), labels[int(v)])
+        if values.size == 0:
+            return
+        for v in values[counts >= self.min_visible].tolist():
+            self.visible[int(v)] += 1
+        z = depth_metres(depth)
+        ok = (z >= self.min_depth) & (z <= self.max_depth)
+        H, W = truth.shape
+        lut = np.full(int(values.max()) + 1, -1, dtype=np.int64)
+        lut[values] = np.arange(values.size)
+        published = np.zeros(values.size, dtype=bool)
+        mapped = np.zeros(values.size, dtype=bool)
+        for inst in tracked:
+            if inst.track_id < 0:
+                continue
+            x, y, w, h = inst.box
+            x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + w, W), min(y + h, H)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            m = inst.mask[y0 - y:y1 - y, x0 - x:x1 - x]
+            t = truth[y0:y1, x0:x1][m]
+            good = ok[y0:y1, x0:x1][m]
+            sel = (t > 0) & (t < lut.size)
+            idx = lut[t[sel]]
+            keep = idx >= 0
+            idx, good = idx[keep], good[sel][keep]
+            if idx.size == 0:
+                continue
+            covered = np.bincount(idx, minlength=values.size)
+            in_range = np.bincount(idx, weights=good.astype(np.float64), minlength=values.size)
+            same = np.array([labels.get(int(v)) == inst.label for v in values.tolist()])
+            hit = same & (covered >= self.cover * counts) & (counts >= self.min_visible)
+            published |= hit
+            mapped |= hit & (in_range >= self.min_valid)
+        for i in np.flatnonzero(published):
+            self.published[int(values[i])] += 1
+        for i in np.flatnonzero(mapped):
+            self.mapped[int(values[i])] += 1
+
+    def summary(self, confirm: int, annotated: Optional[Dict[str, int]] = None) -> dict:
+        """Per class: ``objects`` (annotated, else seen), ``visible`` (ever >= min_visible px),
+        ``published`` (in >= 1 frame), ``reachable`` (mapped in >= ``confirm`` frames) and
+        ``ceiling`` (reachable / objects); ``ceiling_mAP``, the mean of the class ceilings.
+
+        Args:
+            confirm: frames an object needs to be confirmed (``confirm_detections``).
+            annotated: label -> objects of the annotation (objects never in view count too);
+                None = the objects seen in the truth images.
+        """
+        per: Dict[str, dict] = collections.OrderedDict()
+        counts = collections.Counter(self.seen.values()) if annotated is None else annotated
+        for label in sorted(counts):
+            vals = [v for v, lab in self.seen.items() if lab == label]
+            reach = sum(1 for v in vals if self.mapped.get(v, 0) >= confirm)
+            n = int(counts[label])
+            per[label] = {'objects': n,
+                          'visible': sum(1 for v in vals if self.visible.get(v, 0) > 0),
+                          'published': sum(1 for v in vals if self.published.get(v, 0) > 0),
+                          'reachable': reach, 'ceiling': reach / n if n else float('nan')}
+        ceil = [d['ceiling'] for d in per.values() if d['objects'] > 0]
+        return {'classes': per, 'confirm': int(confirm),
+                'ceiling_mAP': float(np.mean(ceil)) if ceil else float('nan')}
