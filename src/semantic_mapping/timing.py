@@ -61,6 +61,22 @@ class StageStats:
         with self._lock:
             return dict(self._counters)
 
+    def state(self) -> Dict[str, Dict]:
+        """The samples and counters as plain data (JSON-serializable): ``{'samples': {stage:
+        [seconds, ...]}, 'counters': {name: int}}``, for :meth:`merge` in another process."""
+        with self._lock:
+            return {'samples': dict((k, list(v)) for k, v in self._samples.items()),
+                    'counters': dict(self._counters)}
+
+    def merge(self, state: Dict[str, Dict]) -> None:
+        """Add another instance's :meth:`state`: its samples (seconds) to each stage's, its
+        counters to the counters of the same name."""
+        for stage, samples in state.get('samples', {}).items():
+            for s in samples:
+                self.add(stage, s)
+        for name, n in state.get('counters', {}).items():
+            self.count(name, n)
+
     def summary(self) -> Dict[str, Dict[str, float]]:
         """Per stage: median and p90 in milliseconds over the window, and the sample count."""
         with self._lock:

@@ -218,3 +218,143 @@ def test_one_pass_reading_checks_types_and_lookahead(sim_bag, tmp_path):
         with open(str(tmp_path / str(i) / 'objects.json')) as f:
             outs.append(json.load(f))
     assert outs[0] == outs[1]
+
+
+# ------------------------------------------------------------------------- pipelined runs
+
+@pytest.fixture
+def deadline():
+    """Fail a test that runs over 120 s instead of hanging the suite (a stuck pipeline)."""
+    import signal
+
+    def expired(signum, frame):
+        raise TimeoutError('the offline pipeline did not finish in 120 s')
+    old = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(120)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, old)
+
+
+def pipelined(workers=2, **kw):
+    return OfflineMapper(DetectionConfig(backend='ground_truth'), MappingConfig(),
+                         WorldConfig(confirm_detections=2), workers=workers, **kw)
+
+
+def same_files(a, b):
+    names = sorted(os.listdir(a))
+    assert names == sorted(os.listdir(b)) and 'objects.json' in names and len(names) > 3
+    for name in names:   # the index and every object's cloud, byte for byte
+        with open(os.path.join(a, name), 'rb') as fa, open(os.path.join(b, name), 'rb') as fb:
+            assert fa.read() == fb.read(), name
+
+
+@pytest.mark.parametrize('workers, queue_size', [(1, 1), (2, 4), (3, 2)])
+def test_the_pipelined_run_gives_the_serial_map(sim_bag, mapped, tmp_path, deadline, workers,
+                                               queue_size):
+    import multiprocessing
+    serial, res, first, _ = mapped
+    m = pipelined(workers, queue_size=queue_size)
+    out = str(tmp_path / 'piped')
+    got = m.run(sim_bag[0], out, progress=False)
+    same_files(first, out)
+    assert (got.frames, got.mapped, got.dropped, got.objects, got.confirmed) == (
+        res.frames, res.mapped, res.dropped, res.objects, res.confirmed)
+    assert got.map_dir == out
+    assert got.bag_seconds == res.bag_seconds
+    # every stage ran somewhere and reported: the components' counters are the serial run's
+    for name in ('detection_stats', 'mapping_stats', 'world_stats'):
+        assert getattr(m, name).counters() == getattr(serial, name).counters(), name
+    assert all(got.stage_cpu_seconds[k] > 0.0 for k in ('read', 'detection', 'mapping', 'world'))
+    assert multiprocessing.active_children() == []     # the workers are gone
+
+
+def test_pipelined_max_frames(sim_bag, tmp_path, deadline):
+    serial = mapper().run(sim_bag[0], str(tmp_path / 's'), progress=False, max_frames=6)
+    piped = pipelined().run(sim_bag[0], str(tmp_path / 'p'), progress=False, max_frames=6)
+    assert piped.frames == serial.frames == 6 and piped.mapped == 6
+    same_files(str(tmp_path / 's'), str(tmp_path / 'p'))
+
+
+def test_a_failing_worker_stops_the_run_with_its_traceback(sim_bag, tmp_path, deadline,
+                                                          monkeypatch):
+    import multiprocessing
+    from semantic_mapping.ros import offline_pipeline
+    from semantic_mapping.ros.offline_pipeline import PipelineError
+    real = offline_pipeline.MappingProcessor.process
+    calls = []
+
+    def bad_frame(self, msg, transform=None):      # runs in the forked workers
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError('cannot map this frame')
+        return real(self, msg, transform)
+    monkeypatch.setattr(offline_pipeline.MappingProcessor, 'process', bad_frame)
+    with pytest.raises(PipelineError, match=r'(?s)mapping worker \d: Traceback.*RuntimeError: '
+                                            r'cannot map this frame'):
+        pipelined().run(sim_bag[0], str(tmp_path / 'm'), progress=False)
+    assert not os.path.exists(str(tmp_path / 'm'))       # no map from a failed run
+    assert multiprocessing.active_children() == []
+
+
+def test_a_killed_worker_or_a_failing_world_stops_the_run(sim_bag, tmp_path, deadline,
+                                                          monkeypatch):
+    import multiprocessing
+    from semantic_mapping.ros import offline_pipeline
+    from semantic_mapping.ros.offline_pipeline import PipelineError
+    real = offline_pipeline.MappingProcessor.process
+    calls = []
+
+    def dies(self, msg, transform=None):
+        calls.append(1)
+        if len(calls) == 2:
+            os._exit(3)                               # no word, no traceback
+        return real(self, msg, transform)
+    monkeypatch.setattr(offline_pipeline.MappingProcessor, 'process', dies)
+    with pytest.raises(PipelineError, match='stopped without a word'):
+        pipelined().run(sim_bag[0], '', progress=False)
+    monkeypatch.setattr(offline_pipeline.MappingProcessor, 'process', real)
+
+    def world_fails(model, msg, stats):
+        raise ValueError('the world cannot take it')
+    monkeypatch.setattr(offline_pipeline, 'update_from_msg', world_fails)
+    with pytest.raises(PipelineError, match=r'(?s)world process: Traceback.*ValueError: the '
+                                            r'world cannot take it'):
+        pipelined(1).run(sim_bag[0], '', progress=False)
+    assert multiprocessing.active_children() == []
+
+
+def test_a_failing_front_ends_the_workers(sim_bag, deadline):
+    import multiprocessing
+    m = pipelined()
+    real = m.detector.process
+    calls = []
+
+    def fails(*a):
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyError('no such thing')
+        return real(*a)
+    m.detector.process = fails
+    with pytest.raises(KeyError, match='no such thing'):
+        m.run(sim_bag[0], '', progress=False)
+    assert multiprocessing.active_children() == []
+
+
+def test_cli_serial_and_pipelined_write_the_same_map(sim_bag, tmp_path):
+    maps = []
+    for workers in ('0', '2'):
+        out = str(tmp_path / ('m' + workers))
+        run = subprocess.run([sys.executable, os.path.join(ROOT, 'tools', 'offline_mapper'),
+                              '--bag', sim_bag[0], '--out', out, '--detector', 'ground_truth',
+                              '--no-progress', '--workers', workers], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, timeout=120)
+        assert run.returncode == 0, run.stdout.decode()
+        # the camera model line once, as the serial run logs it
+        assert run.stdout.decode().count('camera model: pinhole') == 1, run.stdout.decode()
+        maps.append(out)
+    same_files(*maps)
+    bad = subprocess.run([sys.executable, os.path.join(ROOT, 'tools', 'offline_mapper'), '--bag',
+                          sim_bag[0], '--out', str(tmp_path / 'x'), '--workers', '-1'],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=60)
+    assert bad.returncode == 2 and b'--workers must be >= 0' in bad.stdout

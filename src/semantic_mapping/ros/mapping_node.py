@@ -261,8 +261,15 @@ class MappingProcessor:
                     'falling far behind?' % (-ahead, now.to_sec(), self.cfg.tf_cache_time))
         return ''
 
-    def process(self, msg: DetectionArray) -> Tuple[ObjectArray, FrameResult]:
+    def process(self, msg: DetectionArray,
+                transform: Optional[Callable[[], np.ndarray]] = None
+                ) -> Tuple[ObjectArray, FrameResult]:
         """Map one frame.
+
+        ``transform``, when given, replaces the buffer lookup: it returns the frame's
+        ``T_world_camera`` (4, 4) float64 or raises :class:`DropFrame` (the offline mapper's
+        pipeline looks transforms up in the process that holds the tf buffer, with
+        :meth:`lookup`); it is called only when the frame has detections to map.
 
         A detection that cannot be decoded (mask not of its box's size, colour or truncated
         mask) or has a NaN/inf score is left out and counted; the frame's other detections are
@@ -305,8 +312,11 @@ class MappingProcessor:
                             'image time cannot be looked up (tf2 would give the latest one); the '
                             'detection node must copy the colour image header' % frame.frame_id)
         if frame.instances:
-            with stats.time('tf'):
-                T_world_camera = self.lookup(frame.frame_id, stamp)
+            if transform is None:
+                with stats.time('tf'):
+                    T_world_camera = self.lookup(frame.frame_id, stamp)
+            else:
+                T_world_camera = transform()
             try:
                 result = map_frame(frame, T_world_camera, self.cfg, stats)
             except FrameError as exc:

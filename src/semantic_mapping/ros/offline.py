@@ -30,7 +30,7 @@ import collections
 import dataclasses
 import sys
 import time
-from typing import Deque, Dict, List, Optional, Sequence, TextIO, Tuple
+from typing import Deque, Dict, Iterator, List, Optional, Sequence, TextIO, Tuple
 
 import rosbag
 import rospy
@@ -42,9 +42,11 @@ from semantic_mapping.detection.backend import Backend, make_backend
 from semantic_mapping.detection.config import DetectionConfig
 from semantic_mapping.mapping import MappingConfig
 from semantic_mapping.ros.bag_writer import BagTopics, Progress
-from semantic_mapping.ros.conversions import ConversionError, stamp_to_sec
+from semantic_mapping.ros.conversions import (ConversionError, intrinsics_from_camera_info,
+                                              stamp_to_sec)
 from semantic_mapping.ros.detection_node import FrameProcessor
 from semantic_mapping.ros.mapping_node import DropFrame, MappingProcessor
+from semantic_mapping.ros.offline_pipeline import CleanupClock, Pipeline, serialize
 from semantic_mapping.ros.world_node import update_from_msg
 from semantic_mapping.timing import StageStats
 from semantic_mapping.world import WorldConfig, WorldModel, save_map
@@ -177,13 +179,29 @@ class OfflineMapper:
         backend: a ready backend (default: ``make_backend(detection)``).
         tf_lookahead: seconds of bag record time read past a colour image before the frame is
             processed (the transforms its lookup can use), >= 0.
+        workers: 0: every stage in this process, one frame after the other (serial); N >= 1:
+            pipelined (:mod:`~semantic_mapping.ros.offline_pipeline`): reading, tf and detection
+            here, mapping in N forked processes, the world model in one more. The same map
+            either way.
+        queue_size: frames each pipelined stage buffers ahead of the next, >= 1.
+
+    Attributes:
+        model: the serial run's world model (pipelined, the world process holds it; the map is
+            saved from there).
+        detection_stats, mapping_stats, world_stats: the components' stage samples and
+            counters (pipelined, gathered from the processes at the end).
     """
 
     def __init__(self, detection: DetectionConfig, mapping: MappingConfig, world: WorldConfig,
                  topics: Optional[BagTopics] = None, backend: Optional[Backend] = None,
-                 tf_lookahead: float = 1.0):
+                 tf_lookahead: float = 1.0, workers: int = 0, queue_size: int = 4):
         if not tf_lookahead >= 0.0:
             raise ValueError('tf_lookahead must be >= 0 seconds, got %r' % (tf_lookahead,))
+        if workers < 0 or queue_size < 1:
+            raise ValueError('workers must be >= 0 and queue_size >= 1, got %r and %r'
+                             % (workers, queue_size))
+        self.workers = int(workers)
+        self.queue_size = int(queue_size)
         self.tf_lookahead = float(tf_lookahead)
         if world.frame_id != mapping.world_frame:
             raise ValueError('the mapping world_frame %r and the world frame_id %r differ; set '
@@ -215,6 +233,8 @@ class OfflineMapper:
         Raises:
             OSError / rosbag.ROSBagException: the bag cannot be read, the map not written.
             ValueError: the bag lacks a topic the run needs (the message lists the bag's).
+            PipelineError: with ``workers`` >= 1, a mapping worker or the world process failed
+                (the text has its traceback).
         """
         stream = stream or sys.stderr
         res = OfflineResult()
@@ -222,96 +242,171 @@ class OfflineMapper:
         t_start = time.perf_counter()
         kinds = self._topic_kinds()
         with rosbag.Bag(bag_path, 'r') as bag:
-            info = bag.get_type_and_topic_info().topics
-            missing = [t for t in kinds if t not in info]
-            if missing:
-                raise ValueError('%s has no %s (it has: %s); for the ground_truth detector the '
-                                 'bag needs the simulator\'s instance mask (make_sim_bag)'
-                                 % (bag_path, ', '.join(missing), ', '.join(sorted(info))))
-            types = dict((t, _KIND_TYPES[k]) for t, k in kinds.items())
-            tf_static = {self.topics.tf: False, self.topics.tf_static: True}
-            for t in tf_static:
-                if t in info and t not in types:
-                    types[t] = TFMessage
-            for t, cls in types.items():
-                if info[t].msg_type != cls._type:
-                    raise ValueError('%s: %s holds %s messages, expected %s'
-                                     % (bag_path, t, info[t].msg_type, cls._type))
-            n_color = info[self.topics.color].message_count
-            total = min(n_color, max_frames) if max_frames > 0 else n_color
-            span = max(bag.get_end_time() - bag.get_start_time(), 0.0)
-            self.buffer = tf2_ros.Buffer(cache_time=rospy.Duration.from_sec(span + 60.0),
-                                         debug=False)
-            if not any(info[t].message_count for t in tf_static if t in info):
-                print('offline_mapper: %s has no transforms on %s / %s; every frame will be '
-                      'dropped (no T_world_camera)' % (bag_path, self.topics.tf,
-                                                      self.topics.tf_static), file=stream)
-            self.mapper = MappingProcessor(
-                self.mapping_cfg, self.buffer, self.mapping_stats,
-                log_camera=lambda text, error: print('offline_mapper: %s' % text, file=stream))
-            pairer = StampPairer([k for k in kinds.values() if k != 'color'],
-                                 self.detection_cfg.sync_slop)
+            types, tf_static, total = self._open(bag, bag_path, kinds, max_frames, stream)
             bar = Progress(total, 'offline_mapper', stream) if progress else None
-            span_stamps: List[Optional[float]] = [None, None]
-            next_cleanup: List[Optional[float]] = [None]
-            received: Dict[int, float] = {}        # id(colour message) -> bag record time
-            waiting: Deque[Tuple[float, object, Dict[str, object]]] = collections.deque()
-
-            def handle(color, parts) -> bool:
-                """One frame; False once max_frames are done."""
-                stamp = self._frame(color, parts, res, tot)
-                span_stamps[0] = stamp if span_stamps[0] is None else span_stamps[0]
-                span_stamps[1] = stamp
-                if next_cleanup[0] is None:
-                    next_cleanup[0] = stamp + self.world_cfg.cleanup_period
-                elif self.world_cfg.cleanup_period > 0 and stamp >= next_cleanup[0]:
-                    self._clean_up(tot)
-                    next_cleanup[0] = stamp + self.world_cfg.cleanup_period
-                if bar is not None:
-                    bar.update(res.frames)
-                return not (max_frames > 0 and res.frames >= max_frames)
-
-            going = True
-            t0 = tot.mark()
-            for topic, raw, t_bag in bag.read_messages(topics=list(types), raw=True):
-                now = t_bag.to_sec()
-                if topic in tf_static:
-                    add_tf(self.buffer, raw, tf_static[topic])
-                else:
-                    msg = types[topic]().deserialize(raw[1])
-                    kind = kinds[topic]
-                    if kind == 'color':
-                        received[id(msg)] = now
-                    pairer.add(kind, msg)
-                    for color, parts in pairer.ready():
-                        waiting.append((received.pop(id(color)), color, parts))
-                tot.add('read', t0)
-                while going and waiting and waiting[0][0] + self.tf_lookahead <= now:
-                    _, color, parts = waiting.popleft()
-                    going = handle(color, parts)
-                t0 = tot.mark()
-                if not going:
-                    break
-            if going:
-                for color, parts in pairer.ready(final=True):
-                    waiting.append((received.pop(id(color)), color, parts))
-                tot.add('read', t0)
-                while going and waiting:
-                    _, color, parts = waiting.popleft()
-                    going = handle(color, parts)
-            first, last = span_stamps
-        self._clean_up(tot)
+            frames = self._frames(bag, types, kinds, tf_static, tot)
+            if self.workers:
+                first, last = self._run_pipelined(frames, res, tot, bar, max_frames, out_dir)
+            else:
+                first, last = self._run_serial(frames, res, tot, bar, max_frames)
+        if not self.workers:
+            self._clean_up(tot)
+            objs = self.model.objects()
+            res.objects = len(objs)
+            res.confirmed = sum(1 for o in objs if o.confirmed)
+            if out_dir:
+                res.map_dir = save_map(out_dir, objs, frame_id=self.world_cfg.frame_id,
+                                       next_id=self.model.next_id)
         res.bag_seconds = (last - first) if first is not None else 0.0
-        objs = self.model.objects()
-        res.objects = len(objs)
-        res.confirmed = sum(1 for o in objs if o.confirmed)
-        if out_dir:
-            res.map_dir = save_map(out_dir, objs, frame_id=self.world_cfg.frame_id,
-                                   next_id=self.model.next_id)
         res.seconds = time.perf_counter() - t_start
         res.stage_seconds = dict(tot.wall)
         res.stage_cpu_seconds = dict(tot.cpu)
         return res
+
+    def _open(self, bag: rosbag.Bag, bag_path: str, kinds: Dict[str, str], max_frames: int,
+              stream: TextIO) -> Tuple[Dict[str, type], Dict[str, bool], int]:
+        """Check the bag's topics and types, make the tf buffer and the mapping processor;
+        returns (message class per topic read, /tf and /tf_static -> static, frames to map)."""
+        info = bag.get_type_and_topic_info().topics
+        missing = [t for t in kinds if t not in info]
+        if missing:
+            raise ValueError('%s has no %s (it has: %s); for the ground_truth detector the '
+                             'bag needs the simulator\'s instance mask (make_sim_bag)'
+                             % (bag_path, ', '.join(missing), ', '.join(sorted(info))))
+        types = dict((t, _KIND_TYPES[k]) for t, k in kinds.items())
+        tf_static = {self.topics.tf: False, self.topics.tf_static: True}
+        for t in tf_static:
+            if t in info and t not in types:
+                types[t] = TFMessage
+        for t, cls in types.items():
+            if info[t].msg_type != cls._type:
+                raise ValueError('%s: %s holds %s messages, expected %s'
+                                 % (bag_path, t, info[t].msg_type, cls._type))
+        n_color = info[self.topics.color].message_count
+        total = min(n_color, max_frames) if max_frames > 0 else n_color
+        span = max(bag.get_end_time() - bag.get_start_time(), 0.0)
+        self.buffer = tf2_ros.Buffer(cache_time=rospy.Duration.from_sec(span + 60.0),
+                                     debug=False)
+        if not any(info[t].message_count for t in tf_static if t in info):
+            print('offline_mapper: %s has no transforms on %s / %s; every frame will be '
+                  'dropped (no T_world_camera)' % (bag_path, self.topics.tf,
+                                                  self.topics.tf_static), file=stream)
+        self.mapper = MappingProcessor(
+            self.mapping_cfg, self.buffer, self.mapping_stats,
+            log_camera=lambda text, error: print('offline_mapper: %s' % text, file=stream))
+        return types, tf_static, total
+
+    def _frames(self, bag: rosbag.Bag, types: Dict[str, type], kinds: Dict[str, str],
+                tf_static: Dict[str, bool], tot: '_Totals'
+                ) -> Iterator[Tuple[object, Dict[str, object]]]:
+        """The bag's colour frames in bag order, each (colour message, {kind: partner or None})
+        once the bag has been read ``tf_lookahead`` seconds past it (the transforms recorded up
+        to then are in the buffer); reading time goes to ``read``."""
+        pairer = StampPairer([k for k in kinds.values() if k != 'color'],
+                             self.detection_cfg.sync_slop)
+        received: Dict[int, float] = {}        # id(colour message) -> bag record time
+        waiting: Deque[Tuple[float, object, Dict[str, object]]] = collections.deque()
+        t0 = tot.mark()
+        for topic, raw, t_bag in bag.read_messages(topics=list(types), raw=True):
+            now = t_bag.to_sec()
+            if topic in tf_static:
+                add_tf(self.buffer, raw, tf_static[topic])
+            else:
+                msg = types[topic]().deserialize(raw[1])
+                kind = kinds[topic]
+                if kind == 'color':
+                    received[id(msg)] = now
+                self._pairer_add(pairer, kind, msg, received, waiting)
+            tot.add('read', t0)
+            while waiting and waiting[0][0] + self.tf_lookahead <= now:
+                yield waiting.popleft()[1:]
+            t0 = tot.mark()
+        for color, parts in pairer.ready(final=True):
+            waiting.append((received.pop(id(color)), color, parts))
+        tot.add('read', t0)
+        while waiting:
+            yield waiting.popleft()[1:]
+
+    @staticmethod
+    def _pairer_add(pairer: StampPairer, kind: str, msg, received: Dict[int, float],
+                    waiting: Deque[Tuple[float, object, Dict[str, object]]]) -> None:
+        pairer.add(kind, msg)
+        for color, parts in pairer.ready():
+            waiting.append((received.pop(id(color)), color, parts))
+
+    def _run_serial(self, frames: Iterator[Tuple[object, Dict[str, object]]],
+                    res: OfflineResult, tot: '_Totals', bar: Optional[Progress],
+                    max_frames: int) -> Tuple[Optional[float], Optional[float]]:
+        """Every stage in this process, one frame after the other; returns the first and last
+        frame stamps (s)."""
+        first = last = None
+        clock = CleanupClock(self.world_cfg.cleanup_period)
+        for color, parts in frames:
+            stamp = self._frame(color, parts, res, tot)
+            first = stamp if first is None else first
+            last = stamp
+            if clock.due(stamp):
+                self._clean_up(tot)
+            if bar is not None:
+                bar.update(res.frames)
+            if max_frames > 0 and res.frames >= max_frames:
+                break
+        return first, last
+
+    def _run_pipelined(self, frames: Iterator[Tuple[object, Dict[str, object]]],
+                       res: OfflineResult, tot: '_Totals', bar: Optional[Progress],
+                       max_frames: int, out_dir: str
+                       ) -> Tuple[Optional[float], Optional[float]]:
+        """Reading and detection here, mapping in ``workers`` processes, the world model in
+        another (:class:`~semantic_mapping.ros.offline_pipeline.Pipeline`); the result's
+        counts, stage seconds (summed over the processes, (de)serialization included) and map
+        come from the world process. Returns the first and last frame stamps (s)."""
+        pipe = Pipeline(self.workers, self.mapping_cfg, self.world_cfg, out_dir,
+                        self.queue_size)
+        try:
+            for color, parts in frames:
+                stamp = stamp_to_sec(color.header.stamp)
+                det_msg = self._detect(color, parts, res, tot)
+                meta: Dict[str, object] = {'stamp': stamp}
+                blobs: List[bytes] = []
+                if det_msg is not None:
+                    t0 = tot.mark()
+                    self._check_camera(det_msg)
+                    try:
+                        T = self.mapper.lookup(color.header.frame_id, color.header.stamp)
+                        meta['tf'] = T.reshape(-1).tolist()
+                    except DropFrame as exc:
+                        meta['tf_error'] = [exc.reason, str(exc), exc.key, exc.error]
+                    blobs.append(serialize(det_msg))
+                    tot.add('detection', t0)
+                pipe.put(meta, blobs)
+                if bar is not None:
+                    bar.update(res.frames)
+                if max_frames > 0 and res.frames >= max_frames:
+                    break
+            summary = pipe.finish()
+        finally:
+            pipe.close()
+        res.mapped = summary['mapped']
+        for reason, n in summary['dropped'].items():
+            res.dropped[reason] = res.dropped.get(reason, 0) + n
+        res.objects, res.confirmed = summary['objects'], summary['confirmed']
+        res.map_dir = summary['map_dir']
+        for stage in ('mapping', 'world', 'clean_up'):
+            tot.wall[stage] += summary['seconds'][stage]
+            tot.cpu[stage] += summary['cpu'][stage]
+        self.mapping_stats.merge(summary['mapping_stats'])
+        self.world_stats.merge(summary['world_stats'])
+        return summary['first'], summary['last']
+
+    def _check_camera(self, det_msg) -> None:
+        """The camera model line of the serial run (logged when the intrinsics change); a
+        frame with an unusable model is dropped by its worker, as the serial run drops it."""
+        try:
+            self.mapper.check_camera(intrinsics_from_camera_info(det_msg.camera_info,
+                                                                 self.mapping_cfg.undistort))
+        except (ConversionError, DropFrame):
+            pass
 
     def _clean_up(self, tot: '_Totals') -> None:
         t0 = tot.mark()
@@ -319,24 +414,31 @@ class OfflineMapper:
         self.world_stats.count('cleaned', len(removed))
         tot.add('clean_up', t0)
 
-    def _frame(self, color, parts: Dict[str, object], res: OfflineResult,
-               tot: '_Totals') -> float:
-        """Detection, mapping and world for one colour frame; returns its stamp (s)."""
+    def _detect(self, color, parts: Dict[str, object], res: OfflineResult, tot: '_Totals'):
+        """Count the frame; its DetectionArray, or None when it is dropped (``unpaired``: a
+        partner message is missing; ``detection``: bad input)."""
         res.frames += 1
-        stamp = stamp_to_sec(color.header.stamp)
-        lacking = [k for k, v in parts.items() if v is None]
-        if lacking:
+        if any(v is None for v in parts.values()):
             res.dropped['unpaired'] = res.dropped.get('unpaired', 0) + 1
-            return stamp
+            return None
         t0 = tot.mark()
         try:
             det_msg, _, _ = self.detector.process(color, parts['depth'], parts['info'],
                                                   parts.get('mask'))
         except ConversionError:
             res.dropped['detection'] = res.dropped.get('detection', 0) + 1
-            return stamp
+            return None
         finally:
             tot.add('detection', t0)
+        return det_msg
+
+    def _frame(self, color, parts: Dict[str, object], res: OfflineResult,
+               tot: '_Totals') -> float:
+        """Detection, mapping and world for one colour frame; returns its stamp (s)."""
+        stamp = stamp_to_sec(color.header.stamp)
+        det_msg = self._detect(color, parts, res, tot)
+        if det_msg is None:
+            return stamp
         t0 = tot.mark()
         try:
             out, _ = self.mapper.process(det_msg)
