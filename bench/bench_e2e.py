@@ -3,11 +3,14 @@
 ``python -m bench bench_e2e`` (or ``python bench/bench_e2e.py [--only offline|live]``):
 
 - offline mapper (:class:`semantic_mapping.ros.offline.OfflineMapper`, what
-  ``tools/offline_mapper`` runs) on a 10 s recording of the simulator's ``lab`` scene with the
+  ``tools/offline_mapper`` runs), each run twice back to back: serial (``--workers 0``, records
+  ``offline serial ...``) and pipelined with the tool's default workers (``offline ...``), on
+  a 10 s recording of the simulator's ``lab`` scene with the
   ground-truth detector (no network): every object (~9 per frame), and only instances of at
   least ``MIN_PIXELS_3`` visible pixels (~3 objects per frame, the issue's goal). Frames per
-  second (wall and process CPU), wall time per frame, and ms per frame of each stage (read,
-  detection, mapping, world);
+  second (wall, and per second of CPU of the process and its children), wall time per frame
+  (serial), and ms per frame of each stage (read, detection, mapping, world; pipelined, summed
+  over the processes), with the load average at the start;
 - offline mapper with the ONNX detector (the default model: the float32 export of the shared
   int8 model, :mod:`semantic_mapping.detection.models`; CPU) on the first ``KITCHEN_FRAMES``
   frames of the shared real clip (7-Scenes redkitchen, via ``tools/frames_to_bag``): frames per
@@ -48,6 +51,8 @@ LAB_SECONDS = 10.0
 #: ground-truth instances with fewer visible pixels are left out: ~3 objects per frame in the lab
 MIN_PIXELS_3 = 7000
 KITCHEN_FRAMES = 40
+#: interleaved serial / pipelined runs of the ~3 objects per frame offline measurement
+OFFLINE_REPEAT = 3
 RATES = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
 BAG_HZ = 30.0
 
@@ -95,54 +100,89 @@ def configs(**det: Any):
 
 # ---------------------------------------------------------------------------------- offline
 
-def offline(bag: str, label: str, records: List[Dict[str, Any]], **det: Any) -> None:
-    from semantic_mapping.ros.offline import OfflineMapper
+class Samples:
+    """Samples per record name over repeated runs, in first-seen order; the per-run
+    ``wall_s``, ``cpu_s`` and ``load_average_1min`` params become lists (one value a run)."""
 
+    PER_RUN = ('wall_s', 'cpu_s', 'load_average_1min')
+
+    def __init__(self):
+        self.items: Dict[str, Dict[str, Any]] = {}
+
+    def add(self, name: str, unit: str, samples, **params: Any) -> None:
+        item = self.items.setdefault(name, {'unit': unit, 'samples': [], 'params': {}})
+        item['samples'].extend(float(v) for v in np.asarray(samples, dtype=np.float64).ravel())
+        for k, v in params.items():
+            if k in self.PER_RUN:
+                item['params'].setdefault(k, []).append(v)
+            else:
+                item['params'][k] = v
+
+    def records(self) -> List[Dict[str, Any]]:
+        return [record(name, it['unit'], it['samples'], runs=len(it['params'].get('wall_s', [1])),
+                       **it['params']) for name, it in self.items.items()]
+
+
+def offline(bag: str, label: str, records: Samples, workers: Optional[int] = None,
+            **det: Any) -> None:
+    """One offline run of ``bag``: ``workers`` None = the tool's default pipeline (records
+    ``offline <label>: ...``), 0 = serial (``offline serial <label>: ...``)."""
+    import resource
+    from semantic_mapping.ros.offline import OfflineMapper, default_workers
+
+    n_workers = default_workers() if workers is None else int(workers)
+    prefix = 'offline %s' % label if workers is None else 'offline serial %s' % label
     dcfg, mcfg, wcfg = configs(**det)
-    mapper = OfflineMapper(dcfg, mcfg, wcfg)
+    mapper = OfflineMapper(dcfg, mcfg, wcfg, workers=n_workers)
     per_frame: List[float] = []
-    inner = mapper._frame
+    if not n_workers:
+        inner = mapper._frame
 
-    def timed(*a, **k):
-        t0 = time.perf_counter()
-        try:
-            return inner(*a, **k)
-        finally:
-            per_frame.append(time.perf_counter() - t0)
-    mapper._frame = timed
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return inner(*a, **k)
+            finally:
+                per_frame.append(time.perf_counter() - t0)
+        mapper._frame = timed
+    load = os.getloadavg()[0]
     c0 = time.process_time()
+    k0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     res = mapper.run(bag, '', progress=False)
-    cpu = time.process_time() - c0
+    k1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # the pipeline's processes have ended (joined) by now: their CPU is in RUSAGE_CHILDREN
+    cpu = time.process_time() - c0 + (k1.ru_utime - k0.ru_utime) + (k1.ru_stime - k0.ru_stime)
     n = max(res.frames, 1)
     counters = mapper.detection_stats.counters()
     params = {'bag': os.path.basename(bag), 'detector': dcfg.backend, 'frames': res.frames,
               'mapped': res.mapped, 'objects_per_frame': round(counters.get('detections', 0) / n, 2),
               'objects_in_map': res.objects, 'wall_s': round(res.seconds, 2),
-              'cpu_s': round(cpu, 2)}
+              'cpu_s': round(cpu, 2), 'workers': n_workers,
+              'load_average_1min': round(load, 2)}
     if dcfg.backend == 'ground_truth':
         params['min_pixels'] = dcfg.ground_truth.min_pixels
     else:
         params['model'] = os.path.basename(mapper.backend.resolved.path)
     fps = res.frames / max(res.seconds, 1e-9)
-    records.append(record('offline %s: frames/s' % label, 'frames/s', [fps], **params))
-    records.append(record('offline %s: frames/s of process CPU' % label, 'frames/s',
-                          [res.frames / max(cpu, 1e-9)], **params))
+    records.add('%s: frames/s' % prefix, 'frames/s', [fps], **params)
+    records.add('%s: frames/s of process CPU' % prefix, 'frames/s', [res.frames / max(cpu, 1e-9)],
+                **params)
     if per_frame:
-        records.append(record('offline %s: wall time per frame' % label, 'ms',
-                              np.asarray(per_frame) * 1e3, **params))
+        records.add('%s: wall time per frame' % prefix, 'ms', np.asarray(per_frame) * 1e3,
+                    **params)
     for stage, seconds in res.stage_seconds.items():
-        records.append(record('offline %s: stage %s' % (label, stage), 'ms/frame',
-                              [1e3 * seconds / n], **params))
-        records.append(record('offline %s: stage %s (thread CPU)' % (label, stage), 'ms/frame',
-                              [1e3 * res.stage_cpu_seconds.get(stage, 0.0) / n], **params))
+        records.add('%s: stage %s' % (prefix, stage), 'ms/frame', [1e3 * seconds / n],
+                    **params)
+        records.add('%s: stage %s (thread CPU)' % (prefix, stage), 'ms/frame',
+                    [1e3 * res.stage_cpu_seconds.get(stage, 0.0) / n], **params)
     if dcfg.backend == 'onnx':
         run = float(sum(mapper.detection_stats._samples.get('inference', ())))  # noqa: SLF001
         outside = max(res.seconds - run, 1e-9)
-        records.append(record('offline %s: frames/s outside session.run' % label, 'frames/s',
-                              [res.frames / outside], session_run_s=round(run, 2), **params))
-    log('%s: %d frames in %.1f s (%.1f frames/s, %.1f per CPU second), %.2f objects/frame; '
-        'stages ms/frame wall (CPU): %s' % (
-            label, res.frames, res.seconds, fps, res.frames / max(cpu, 1e-9),
+        records.add('%s: frames/s outside session.run' % prefix, 'frames/s',
+                    [res.frames / outside], **params)
+    log('%s (%d workers, load %.1f): %d frames in %.1f s (%.1f frames/s, %.1f per CPU second), '
+        '%.2f objects/frame; stages ms/frame wall (thread CPU): %s' % (
+            prefix, n_workers, load, res.frames, res.seconds, fps, res.frames / max(cpu, 1e-9),
             params['objects_per_frame'],
             ', '.join('%s %.1f (%.1f)' % (k, 1e3 * v / n, 1e3 * res.stage_cpu_seconds.get(k, 0) / n)
                       for k, v in res.stage_seconds.items())))
@@ -402,15 +442,27 @@ def main() -> None:
 def measure_all(args, records: List[Dict[str, Any]], failures: List[str]) -> None:
     bag = lab_bag()
     if args.only in (None, 'offline'):
-        offline(bag, 'lab, ground truth, ~3 objects per frame', records,
-                backend='ground_truth', ground_truth={'min_pixels': MIN_PIXELS_3})
-        offline(bag, 'lab, ground truth, all objects', records, backend='ground_truth')
-        kb = kitchen_bag()
-        if kb is not None:
-            try:
-                offline(kb, 'redkitchen, onnx (default model, CPU)', records, backend='onnx')
-            except Exception as exc:  # noqa: BLE001 - the live part still runs; recorded below
-                failures.append('onnx offline run: %s: %s' % (type(exc).__name__, exc))
+        # serial and pipelined interleaved, OFFLINE_REPEAT times for the goal's ~3 objects per
+        # frame: the machine's state drifts, the medians compare them under the same one
+        acc = Samples()
+        try:
+            for _ in range(OFFLINE_REPEAT):
+                for workers in (0, None):
+                    offline(bag, 'lab, ground truth, ~3 objects per frame', acc, workers,
+                            backend='ground_truth', ground_truth={'min_pixels': MIN_PIXELS_3})
+            for workers in (0, None):
+                offline(bag, 'lab, ground truth, all objects', acc, workers,
+                        backend='ground_truth')
+            kb = kitchen_bag()
+            if kb is not None:
+                try:
+                    for workers in (0, None):
+                        offline(kb, 'redkitchen, onnx (default model, CPU)', acc, workers,
+                                backend='onnx')
+                except Exception as exc:  # noqa: BLE001 - the live part still runs
+                    failures.append('onnx offline run: %s: %s' % (type(exc).__name__, exc))
+        finally:
+            records.extend(acc.records())
     if args.only in (None, 'live'):
         try:
             live(bag, records, args.rates)

@@ -1,4 +1,4 @@
-"""Offline mapping: detection, mapping and world in one process over a bag, without a master.
+"""Offline mapping: detection, mapping and world over a bag, without a master.
 
 ``rosrun semantic_mapping offline_mapper --bag B --out MAP_DIR`` (``tools/offline_mapper``)
 uses :class:`OfflineMapper`. It runs the nodes' own per-frame code on the bag's messages, in
@@ -19,6 +19,10 @@ bag order, one frame at a time and nothing dropped:
   and :meth:`~semantic_mapping.world.WorldModel.clean_up` every ``cleanup_period`` seconds of
   bag time and once at the end (the world node's clean-up thread, on the data clock).
 
+With ``workers`` >= 1 the stages run pipelined in processes
+(:mod:`semantic_mapping.ros.offline_pipeline`): the same code on the same frames in the same
+order for every sequential stage, so the same map, byte for byte.
+
 Differences from the live graph: no frame is dropped (the nodes drop frames when busy), and the
 colour/depth/info/mask messages are paired by stamp (nearest within ``sync_slop``) instead of
 ``message_filters.ApproximateTimeSynchronizer``, which needs ROS time.
@@ -28,6 +32,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import os
 import sys
 import time
 from typing import Deque, Dict, Iterator, List, Optional, Sequence, TextIO, Tuple
@@ -63,7 +68,8 @@ class OfflineResult:
         seconds: wall time of the whole run; ``bag_seconds``: time the frames span.
         stage_cpu_seconds: the same stages' CPU time of the thread that ran them (s).
         stage_seconds: total wall seconds per top-level stage (``read``, ``detection``,
-            ``mapping``, ``world``, ``clean_up``).
+            ``mapping``, ``world``, ``clean_up``); pipelined, summed over the processes, with
+            the (de)serialization of the messages between them.
         map_dir: where the map was saved ('' if not saved).
     """
 
@@ -161,6 +167,12 @@ def read_tf(bag: rosbag.Bag, buffer: tf2_ros.Buffer, topics: BagTopics) -> int:
             raise ValueError('%s holds %s messages, not tf2_msgs/TFMessage' % (topic, raw[0]))
         n += add_tf(buffer, raw, topic == topics.tf_static)
     return n
+
+
+def default_workers() -> int:
+    """The mapping processes ``tools/offline_mapper`` uses by default: one per core beyond the
+    first (which reads the bag and detects), at least 1, at most 4."""
+    return max(1, min(4, (os.cpu_count() or 1) - 1))
 
 
 #: message class per kind of topic the offline mapper reads
@@ -373,7 +385,8 @@ class OfflineMapper:
                     t0 = tot.mark()
                     self._check_camera(det_msg)
                     try:
-                        T = self.mapper.lookup(color.header.frame_id, color.header.stamp)
+                        with self.mapping_stats.time('tf'):
+                            T = self.mapper.lookup(color.header.frame_id, color.header.stamp)
                         meta['tf'] = T.reshape(-1).tolist()
                     except DropFrame as exc:
                         meta['tf_error'] = [exc.reason, str(exc), exc.key, exc.error]
