@@ -65,6 +65,24 @@ def test_the_track_id_carries_a_view_that_shares_no_cells():
     assert off.update([obs(BACK, track_id=7)], stamp=0.5).inserted
 
 
+def test_a_track_id_that_jumped_to_a_neighbour_in_view_makes_a_second_object():
+    # chair A seen alone with track 7; then chair B comes into view beside it, the tracker
+    # moves track 7 onto B and gives A a new track: both views claim A's object, only A's
+    # lies on it, so B is a new object (and stays one)
+    b_full = surface([0.62, 0.0, 0.45])
+    w = WorldModel(WorldConfig())
+    w.update([obs(FACE, track_id=7)], stamp=0.0)
+    r = w.update([obs(b_full, track_id=7), obs(FACE, track_id=8)], stamp=0.1)
+    assert r.assigned[1] == 1 and r.inserted == [r.assigned[0]] and len(w) == 2
+    r = w.update([obs(b_full, track_id=7), obs(FACE, track_id=8)], stamp=0.2)
+    assert r.assigned == [2, 1] and not r.inserted and len(w) == 2
+    # two masks of one object in one frame that both lie on it still merge together
+    w = WorldModel(WorldConfig())
+    w.update([obs(FULL, track_id=7)], stamp=0.0)
+    r = w.update([obs(FACE, track_id=7), obs(BACK, track_id=9)], stamp=0.1)
+    assert r.assigned == [1, 1] and len(w) == 1
+
+
 def test_a_view_matching_two_fragments_fuses_them():
     w = WorldModel(WorldConfig())
     w.update([obs(FACE, track_id=1)], stamp=0.0)

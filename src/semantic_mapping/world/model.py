@@ -203,21 +203,47 @@ class WorldModel:
         """
         targets: List[Optional[int]] = []
         taken: set = set()
-        bridges: List[Tuple[int, List[int]]] = []
+        fragments: List[List[int]] = []
         for ob in prepared:
+            others: List[int] = []
             if ob is None:
-                targets.append(None)
-                continue
-            if ob.dynamic:
+                oid = None
+            elif ob.dynamic:
                 oid = reid.match_dynamic(ob, self._candidates(ob), self._objects.values(), taken)
                 if oid is not None:
                     taken.add(oid)
             else:
                 oid, others = reid.reidentify(ob, self._candidates(ob), self.cfg)
-                if others:
-                    bridges.append((oid, others))
             targets.append(oid)
+            fragments.append(others)
+        self._split_switched_tracks(prepared, targets)
+        bridges = [(oid, others) for oid, others in zip(targets, fragments)
+                   if oid is not None and others]
         return targets, bridges
+
+    def _split_switched_tracks(self, prepared: Sequence[Optional[Observation]],
+                               targets: List[Optional[int]]) -> None:
+        """Two detections of one label in one frame that went to the same static object are
+        two objects when only one of them lies on it: the tracker moved the object's track ID
+        to a neighbour of its class (two chairs side by side: the ID jumps to the one that
+        came into view). Of the frame's observations of one object, those that do not match
+        it by the Dice (:func:`~semantic_mapping.world.reid.matches_by_dice`; they came by
+        the track ID alone) become new objects (``targets`` set to None), as long as one of
+        them does match it; when all of them do (one object split into several masks), all
+        merge."""
+        shared: Dict[int, List[int]] = {}
+        for j, (ob, oid) in enumerate(zip(prepared, targets)):
+            if ob is not None and oid is not None and not ob.dynamic:
+                shared.setdefault(oid, []).append(j)
+        for oid, js in shared.items():
+            if len(js) < 2:
+                continue
+            obj = self._objects[oid]
+            on = [reid.matches_by_dice(prepared[j], obj, self.cfg) for j in js]
+            if any(on):
+                for j, lies_on in zip(js, on):
+                    if not lies_on:
+                        targets[j] = None
 
     def _update_matched(self, prepared: Sequence[Optional[Observation]],
                         targets: Sequence[Optional[int]],

@@ -162,15 +162,7 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
     if not candidates:
         return None, []
     thr = cfg.dice_threshold
-    local = cfg.dice_mode == 'local'
-    near = ob_grown = None
-    if local:
-        nbhd, tol = cfg.dice_neighbourhood, cfg.dice_tolerance
-        if cfg.symmetric_dice:
-            ob_grown = occupancy.dilate_keys(ob.keys, tol)
-        # Chebyshev dilations compose: the neighbourhood grows on from the tolerance's
-        near = occupancy.dilate_keys(ob_grown, nbhd - tol) \
-            if ob_grown is not None and nbhd >= tol else occupancy.dilate_keys(ob.keys, nbhd)
+    near, ob_grown = _view_cells(ob, cfg)
     best, best_key, best_label = None, None, ''
     tracked, tracked_d, tracked_label = None, math.inf, ''
     same: List[int] = []
@@ -210,6 +202,34 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
     if best is None or not cfg.fuse_fragments or best_label != ob.label:
         return best, []
     return best, [oid for oid in same if oid != best]
+
+
+def _view_cells(ob: Observation, cfg: WorldConfig
+                ) -> Tuple[Optional[np.ndarray], Optional[np.ndarray]]:
+    """(``near``, ``ob_grown``) of :func:`overlap` for the observation under ``cfg``: its cells
+    dilated by ``dice_neighbourhood`` (None with ``dice_mode: global``) and by
+    ``dice_tolerance`` (None unless ``symmetric_dice`` with ``dice_mode: local``), sorted
+    unique keys."""
+    if cfg.dice_mode != 'local':
+        return None, None
+    nbhd, tol = cfg.dice_neighbourhood, cfg.dice_tolerance
+    ob_grown = occupancy.dilate_keys(ob.keys, tol) if cfg.symmetric_dice else None
+    # Chebyshev dilations compose: the neighbourhood grows on from the tolerance's
+    near = occupancy.dilate_keys(ob_grown, nbhd - tol) \
+        if ob_grown is not None and nbhd >= tol else occupancy.dilate_keys(ob.keys, nbhd)
+    return near, ob_grown
+
+
+def matches_by_dice(ob: Observation, obj: MappedObject, cfg: WorldConfig) -> bool:
+    """True when the static observation matches the object of its own label by the Dice of
+    :func:`reidentify` (above ``dice_threshold``, within ``max_size_ratio``), whatever the
+    track IDs say: the view lies on the object."""
+    if obj.label != ob.label or obj.dynamic:
+        return False
+    if cfg.max_size_ratio > 0 and ob.keys.size > cfg.max_size_ratio * obj.keys.size:
+        return False
+    near, ob_grown = _view_cells(ob, cfg)
+    return overlap(ob, obj, near, cfg.dice_tolerance, ob_grown) > cfg.dice_threshold
 
 
 def fusion_refusal(keep: MappedObject, gone: MappedObject, cfg: WorldConfig) -> Optional[str]:
