@@ -43,7 +43,7 @@ cleaning:
   sor_std_ratio: 2.0
   ror_nb_points: 4            # radius outlier removal: min points within ror_radius, 0 = off
   ror_radius: 0.08            # m
-  min_points: 20              # observations with fewer points are refused (slivers at the image edge)
+  min_points: 10              # observations with fewer points are refused (slivers at the image edge; a whole cup seen from the side has ~12 at 3 cm voxels)
 max_observation_points: 200000  # observations with more points are refused (wrong input)
 merge_mode: incremental       # clean only what a view adds (with its surroundings); full = re-clean all
 # Confirmation and clean-up

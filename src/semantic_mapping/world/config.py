@@ -153,7 +153,7 @@ class WorldConfig:
     stray_share: float = 0.1
     support_ratio: float = 0.1
     cleaning: CloudFilterConfig = dataclasses.field(
-        default_factory=lambda: CloudFilterConfig(min_points=20))
+        default_factory=lambda: CloudFilterConfig(min_points=10))
     max_observation_points: int = 200000
     merge_mode: str = 'incremental'
     confirm_detections: int = 3
