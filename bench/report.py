@@ -105,6 +105,25 @@ GOALS: List[Goal] = [
     Goal('Live pipeline, ~3 objects per frame: highest input rate kept up with, zero drops',
          'bench_e2e', r'^live ~3 objects per frame: sustained rate', 30.0, '>=',
          '11 FPS at ~2 objects per frame', unit='Hz'),
+    Goal('Building (36 rooms, 1077 objects): objects seen in enough frames to confirm them '
+         '(3 within 10 s) that the map holds', 'bench_building',
+         r'^building: seen objects the map holds', 100.0, '>=', '-', unit='%'),
+    Goal('Building: same-label duplicates among the confirmed objects', 'bench_building',
+         r'^building: same-label duplicates', 0.0, '==', '-', unit='objects'),
+    Goal('Building: map objects at the end', 'bench_building', r'^building: map objects$', None,
+         '', '-', unit='objects'),
+    Goal('Building: world update per frame, 750+ objects stored', 'bench_building',
+         r'^building: world update per frame, 750\+ stored$', None, '', 'world 44 ms per object'),
+    Goal('Building: stored arrays (points and cells) of the whole map', 'bench_building',
+         r'^building: stored arrays$', None, '', '-', unit='MiB'),
+    Goal('Building: Query (2 m) with the response message', 'bench_building',
+         r'^building: query 2 m \+ response message$', None, '', '-'),
+    Goal('Building: GetAll with the response message, with clouds', 'bench_building',
+         r'^building: get_all \+ response message, with clouds$', None, '', '-'),
+    Goal('Building: save the map', 'bench_building', r'^building: save map$', None, '',
+         '-', unit='s'),
+    Goal('Building: load the map', 'bench_building', r'^building: load map$', None, '', '-',
+         unit='s'),
 ]
 
 

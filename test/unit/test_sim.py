@@ -12,7 +12,7 @@ from semantic_mapping.eval.labelcloud import points_in_box, read_labels
 from semantic_mapping.sim import coco
 from semantic_mapping.sim.ground_truth import GroundTruthAccumulator, backproject, write_ground_truth
 from semantic_mapping.sim.noise import PRESETS, apply_depth_noise, make_noise
-from semantic_mapping.sim.scene import build_scene, obb_overlap
+from semantic_mapping.sim.scene import build_building, build_scene, obb_overlap
 from semantic_mapping.sim.simulator import SimConfig, Simulator
 from semantic_mapping.sim.trajectory import Trajectory, TrajectoryParams
 
@@ -66,6 +66,28 @@ def test_lab_content(lab):
 def test_warehouse_scale(warehouse):
     assert len(warehouse.objects) >= 150
     assert len({o.instance_value for o in warehouse.objects}) == len(warehouse.objects)
+
+
+def test_building_is_seeded_holds_1000_objects_and_its_rooms_do_not_overlap():
+    b = build_building()
+    assert len(b.rooms) == 36 and b.n_objects >= 1000
+    small, again = build_building((2, 2), seed=3), build_building((2, 2), seed=3)
+    assert [_scene_digest(r) for r in small.rooms] == [_scene_digest(r) for r in again.rooms]
+    assert _scene_digest(small.rooms[0]) != _scene_digest(build_building((2, 2), 4).rooms[0])
+    assert len({r.seed for r in b.rooms}) == len(b.rooms)
+    # every object of every room stays inside its own room's walls in the building frame
+    spans = []
+    for k, room in enumerate(small.rooms):
+        hx, hy = room.half_size
+        lo, hi = small.offsets[k, :2] - (hx + 0.1, hy + 0.1), small.offsets[k, :2] + (hx + 0.1, hy + 0.1)
+        for o in room.objects:
+            v = (small.T_world_room(k)[:3, :3] @ o.mesh.vertices.T).T + small.offsets[k]
+            assert (v[:, :2] > lo).all() and (v[:, :2] < hi).all()
+        spans.append((lo, hi))
+    for (alo, ahi), (blo, bhi) in itertools.combinations(spans, 2):
+        assert (ahi <= blo).any() or (bhi <= alo).any()     # wall boxes apart on some axis
+    with pytest.raises(ValueError):
+        build_building((0, 3))
 
 
 @pytest.mark.parametrize('name', ['lab', 'warehouse'])

@@ -297,3 +297,50 @@ def build_scene(name: str, seed: int = 0) -> Scene:
     b, half, height = SCENES[name](rng)
     return Scene(name=name, seed=int(seed), objects=b.objects, structure=_structure(half, height, rng),
                  half_size=half, wall_height=height, path_axes=b.path)
+
+
+@dataclasses.dataclass
+class Building:
+    """Rooms on a grid, each a seeded scene of its own (a building-sized map from scenes whose
+    instance indices stay within 1..999 each).
+
+    Attributes:
+        rooms: the rooms, each a :class:`Scene` in its own frame (centred on its origin, its
+            own walls and camera path).
+        offsets: (R, 3) float64, metres: room ``k``'s frame is at ``offsets[k]`` in the
+            building's (world) frame, same axes; rooms do not overlap (walls 0.1 m thick
+            between neighbours are kept apart by ``gap``).
+        seed: the building's seed.
+    """
+
+    rooms: List[Scene]
+    offsets: np.ndarray
+    seed: int
+
+    @property
+    def n_objects(self) -> int:
+        """Objects in all rooms."""
+        return sum(len(r.objects) for r in self.rooms)
+
+    def T_world_room(self, k: int) -> np.ndarray:
+        """(4, 4) float64 pose of room ``k``'s frame in the building frame (a translation)."""
+        T = np.eye(4)
+        T[:3, 3] = self.offsets[k]
+        return T
+
+
+def build_building(rooms: Tuple[int, int] = (6, 6), seed: int = 0, layout: str = 'lab',
+                   gap: float = 0.4) -> Building:
+    """A building of ``rooms[0]`` x ``rooms[1]`` rooms, each the built-in scene ``layout``
+    built from its own seed (drawn from ``seed``: the same ``seed``, the same building bit for
+    bit), placed on a grid with ``gap`` metres between neighbouring rooms' walls. The default,
+    36 'lab' rooms, holds about 1000 objects (each room 26-30)."""
+    if rooms[0] < 1 or rooms[1] < 1:
+        raise ValueError('rooms must be at least 1 x 1, got %r' % (rooms,))
+    seeds = np.random.default_rng([int(seed), 0xB1D6]).integers(0, 2 ** 31, rooms[0] * rooms[1])
+    scenes = [build_scene(layout, int(s)) for s in seeds]
+    hx, hy = scenes[0].half_size
+    pitch = np.array([2.0 * hx + 0.2 + gap, 2.0 * hy + 0.2 + gap])
+    offsets = np.array([[i * pitch[0], j * pitch[1], 0.0]
+                        for i in range(rooms[0]) for j in range(rooms[1])], dtype=np.float64)
+    return Building(rooms=scenes, offsets=offsets, seed=int(seed))
