@@ -24,7 +24,7 @@ from bench import report  # noqa: E402
 from bench.common import OUT_DIR  # noqa: E402
 from support.session import end_process_group  # noqa: E402
 
-#: seconds each script may run (the whole suite stays under 15 minutes on the dev machine)
+#: seconds each script may run (the whole suite stays under 20 minutes on the dev machine)
 LIMITS = {'bench_e2e': 420.0, 'bench_model': 300.0, 'bench_building': 420.0}
 DEFAULT_LIMIT = 180.0
 
