@@ -231,7 +231,8 @@ def read_records(building, world, records):
             fresh.load(load_map(path))
             loads.append(time.perf_counter() - t)
         if len(fresh) != n:
-            raise RuntimeError('the loaded map holds %d objects, the saved one %d' % (len(fresh), n))
+            raise RuntimeError('the loaded map holds %d objects, the saved one %d'
+                               % (len(fresh), n))
         records.append(record('building: load map', 's', loads, stored=n))
 
 

@@ -79,7 +79,8 @@ def test_building_is_seeded_holds_1000_objects_and_its_rooms_do_not_overlap():
     spans = []
     for k, room in enumerate(small.rooms):
         hx, hy = room.half_size
-        lo, hi = small.offsets[k, :2] - (hx + 0.1, hy + 0.1), small.offsets[k, :2] + (hx + 0.1, hy + 0.1)
+        half = np.array([hx + 0.1, hy + 0.1])
+        lo, hi = small.offsets[k, :2] - half, small.offsets[k, :2] + half
         for o in room.objects:
             v = (small.T_world_room(k)[:3, :3] @ o.mesh.vertices.T).T + small.offsets[k]
             assert (v[:, :2] > lo).all() and (v[:, :2] < hi).all()
