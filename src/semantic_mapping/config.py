@@ -11,8 +11,9 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 import typing
-from typing import Any, Dict, List, Mapping, Tuple, Type, TypeVar
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Type, TypeVar
 
 import yaml
 
@@ -151,3 +152,22 @@ def load_yaml(path: str) -> Dict[str, Any]:
         raise ConfigError('%s: expected a mapping at the top level, got %s'
                           % (path, type(data).__name__))
     return data
+
+
+def load_config(cls: Type[T], config_dir: str, name: str,
+                overrides: Optional[Mapping[str, Any]] = None) -> T:
+    """``cls`` from ``config_dir/name.yaml`` (the dataclass defaults when the file is missing)
+    with ``overrides`` applied: a nested mapping (e.g. ``{'ground_truth': {'preset': ...}}``)
+    updates the file's mapping, it does not replace it.
+
+    Raises:
+        ConfigError: the file or a value is not what ``cls`` takes.
+    """
+    path = os.path.join(config_dir, name + '.yaml')
+    values = load_yaml(path) if os.path.exists(path) else {}
+    for k, v in (overrides or {}).items():
+        if isinstance(v, dict) and isinstance(values.get(k), dict):
+            values[k] = dict(values[k], **v)
+        else:
+            values[k] = v
+    return config_from_dict(cls, values, where=path)

@@ -230,6 +230,27 @@ def _dims(box) -> np.ndarray:
     return np.asarray(d if d is not None else box.extent, dtype=np.float64).reshape(3)
 
 
+def _value_index(values: np.ndarray) -> np.ndarray:
+    """Lookup table truth value -> its index in the sorted positive ``values`` (K,), -1 for
+    values not in it: (max + 1,) int64."""
+    lut = np.full(int(values.max()) + 1, -1, dtype=np.int64)
+    lut[values] = np.arange(values.size)
+    return lut
+
+
+def _covered(truth: np.ndarray, lut: np.ndarray, k: int, inst: Instance) -> np.ndarray:
+    """(k,) int64: how many pixels of each of the k truth values (:func:`_value_index` order)
+    the detection's mask covers ((H, W) integer truth image; the box is clipped to it)."""
+    H, W = truth.shape
+    x, y, w, h = inst.box
+    x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + w, W), min(y + h, H)
+    if x1 <= x0 or y1 <= y0:
+        return np.zeros(k, dtype=np.int64)
+    t = truth[y0:y1, x0:x1][inst.mask[y0 - y:y1 - y, x0 - x:x1 - x]]
+    idx = lut[t[(t > 0) & (t < lut.size)]]
+    return np.bincount(idx[idx >= 0], minlength=k)
+
+
 class RecallStats:
     """Which visible objects the detector finds, per class and apparent size.
 
@@ -253,28 +274,19 @@ class RecallStats:
                   instances: Sequence[Instance]) -> None:
         """One frame: (H, W) integer truth image (0 = none), the label of each truth value,
         and the frame's detections."""
-        H, W = truth.shape
         values, counts = np.unique(truth, return_counts=True)
         keep = (values != 0) & (counts >= self.min_visible)
         if not keep.any():
             return
         values, counts = values[keep], counts[keep]
-        lut = np.full(int(values.max()) + 1, -1, dtype=np.int64)
-        lut[values] = np.arange(values.size)
+        lut = _value_index(values)
         score = np.full(values.size, -np.inf)
         other = np.zeros(values.size, dtype=bool)
         for inst in instances:
-            x, y, w, h = inst.box
-            x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + w, W), min(y + h, H)
-            if x1 <= x0 or y1 <= y0:
+            covered = _covered(truth, lut, values.size, inst)
+            if not covered.any():
                 continue
-            t = truth[y0:y1, x0:x1][inst.mask[y0 - y:y1 - y, x0 - x:x1 - x]]
-            t = t[(t > 0) & (t <= lut.size - 1)]
-            idx = lut[t]
-            idx = idx[idx >= 0]
-            if idx.size == 0:
-                continue
-            hit = np.bincount(idx, minlength=values.size) >= self.cover * counts
+            hit = covered >= self.cover * counts
             for i in np.flatnonzero(hit):
                 if labels.get(int(values[i])) == inst.label:
                     score[i] = max(score[i], float(inst.score))
@@ -360,30 +372,18 @@ class ReachStats:
         for v in values[counts >= self.min_visible].tolist():
             self.visible[int(v)] += 1
         z = depth_metres(depth)
-        ok = (z >= self.min_depth) & (z <= self.max_depth)
-        H, W = truth.shape
-        lut = np.full(int(values.max()) + 1, -1, dtype=np.int64)
-        lut[values] = np.arange(values.size)
+        # the truth where the depth is in the mapping range (0 elsewhere)
+        truth_in_range = np.where((z >= self.min_depth) & (z <= self.max_depth), truth, 0)
+        lut = _value_index(values)
         published = np.zeros(values.size, dtype=bool)
         mapped = np.zeros(values.size, dtype=bool)
         for inst in tracked:
             if inst.track_id < 0:
                 continue
-            x, y, w, h = inst.box
-            x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + w, W), min(y + h, H)
-            if x1 <= x0 or y1 <= y0:
+            covered = _covered(truth, lut, values.size, inst)
+            if not covered.any():
                 continue
-            m = inst.mask[y0 - y:y1 - y, x0 - x:x1 - x]
-            t = truth[y0:y1, x0:x1][m]
-            good = ok[y0:y1, x0:x1][m]
-            sel = (t > 0) & (t < lut.size)
-            idx = lut[t[sel]]
-            keep = idx >= 0
-            idx, good = idx[keep], good[sel][keep]
-            if idx.size == 0:
-                continue
-            covered = np.bincount(idx, minlength=values.size)
-            in_range = np.bincount(idx, weights=good.astype(np.float64), minlength=values.size)
+            in_range = _covered(truth_in_range, lut, values.size, inst)
             same = np.array([labels.get(int(v)) == inst.label for v in values.tolist()])
             hit = same & (covered >= self.cover * counts) & (counts >= self.min_visible)
             published |= hit
