@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from conftest import require_shared
-from semantic_mapping.detection.agreement import box_iou, mask_iou, match_frame, summarize
+from semantic_mapping.detection.agreement import mask_iou, match_frame, summarize
+from semantic_mapping.detection.bytetrack import iou_matrix
 from semantic_mapping.detection.config import DetectionConfig
 from semantic_mapping.detection.decoder import Decoded
 from semantic_mapping.detection.models import (DEFAULT_NAME, cache_dir, default_model,
@@ -185,8 +186,9 @@ def decoded(boxes, classes, scores, shape=(100, 100)):
 
 
 def test_box_and_mask_iou():
-    assert box_iou([[0, 0, 10, 10]], [[5, 0, 15, 10]])[0, 0] == pytest.approx(1 / 3)
-    assert box_iou([[0, 0, 0, 10]], [[0, 0, 0, 10]])[0, 0] == 0.0        # no area
+    assert iou_matrix(np.array([[0., 0, 10, 10]]), np.array([[5., 0, 15, 10]]))[0, 0] == \
+        pytest.approx(1 / 3)
+    assert iou_matrix(np.array([[0., 0, 0, 10]]), np.array([[0., 0, 0, 10]]))[0, 0] == 0.0  # no area
     a = np.zeros((10, 10), bool)
     a[:, :5] = True                      # left half of a box at (0, 0)
     b = np.ones((10, 5), bool)           # a box at (5, 0): the right half in image coordinates

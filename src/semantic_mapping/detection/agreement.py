@@ -22,21 +22,8 @@ from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 
+from semantic_mapping.detection.bytetrack import iou_matrix
 from semantic_mapping.detection.decoder import Decoded
-
-
-def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(Na, Nb) float64 IoU of boxes ``a`` (Na, 4) and ``b`` (Nb, 4), x1 y1 x2 y2 pixels; 0 for
-    boxes without area."""
-    a = np.asarray(a, np.float64).reshape(-1, 4)
-    b = np.asarray(b, np.float64).reshape(-1, 4)
-    lt = np.maximum(a[:, None, :2], b[None, :, :2])
-    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.prod(np.clip(rb - lt, 0.0, None), axis=2)
-    area_a = np.prod(np.clip(a[:, 2:] - a[:, :2], 0.0, None), axis=1)
-    area_b = np.prod(np.clip(b[:, 2:] - b[:, :2], 0.0, None), axis=1)
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 def mask_iou(box_a: Sequence[int], mask_a: np.ndarray, box_b: Sequence[int],
@@ -105,7 +92,8 @@ class FrameMatch:
 def match_frame(a: Decoded, b: Decoded, pair_iou: float = 0.5,
                 agree_iou: float = 0.9) -> FrameMatch:
     """Match the detections of ``a`` and ``b`` (one frame, two models) by the module's rule."""
-    iou = box_iou(a.xyxy, b.xyxy)
+    iou = iou_matrix(np.asarray(a.xyxy, np.float64).reshape(-1, 4),
+                     np.asarray(b.xyxy, np.float64).reshape(-1, 4))
     same_class = a.class_ids[:, None] == b.class_ids[None, :]
     cand = np.argwhere(same_class & (iou >= pair_iou))
     order = sorted(((-iou[i, j], int(i), int(j)) for i, j in cand))

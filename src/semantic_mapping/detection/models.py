@@ -210,9 +210,10 @@ def default_model(source: str = '', cache: str = '', rebuild: bool = False) -> R
                          % (source, dst, manifest['source'], str(manifest['source_sha256'])[:12]))
             return ResolvedModel(dst, str(manifest['source']), sha, str(manifest['source_sha256']),
                                  False, time.perf_counter() - t0, notes)
-        why = ('its cached export %s is %s' % (dst, 'missing' if not have else
-                                              'corrupt (sha256 does not match its manifest)'
-                                              if manifest is not None else 'without a manifest'))
+        state = ('missing' if not have else 'without a manifest' if manifest is None
+                 else 'to be rebuilt (rebuild requested)' if intact
+                 else 'corrupt (sha256 does not match its manifest)')
+        why = 'its cached export %s is %s' % (dst, state)
         raise ModelError('default model not available: the shared model %s is missing and %s; %s'
                          % (source, why, FIX))
 

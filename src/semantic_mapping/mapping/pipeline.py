@@ -129,6 +129,14 @@ def _cut_background(pts: np.ndarray, z: np.ndarray, T_world_camera: np.ndarray,
     return pts[keep], z[keep]
 
 
+def score_refusal(score: float, cfg: MappingConfig) -> str:
+    """Why a detection's score keeps it out of the map: ``bad_score`` (NaN or infinite),
+    ``low_score`` (below ``cfg.min_score``), '' when it is mapped."""
+    if not math.isfinite(score):
+        return 'bad_score'
+    return 'low_score' if score < cfg.min_score else ''
+
+
 #: The surroundings of a mask (:func:`surroundings`) are at least this many pixels wide.
 SURROUNDINGS_MIN_PX = 8
 
@@ -204,10 +212,9 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
     else:
         mask = np.asarray(mask, dtype=bool)
         counts['exclusive'] = int(np.count_nonzero(mask))
-    if not math.isfinite(inst.score):
-        return InstanceResult(None, counts, 'bad_score')
-    if inst.score < cfg.min_score:
-        return InstanceResult(None, counts, 'low_score')
+    refused = score_refusal(inst.score, cfg)
+    if refused:
+        return InstanceResult(None, counts, refused)
     with stats.time('project'):
         x, y, w, h = (int(v) for v in inst.box)
         silhouette = mask
@@ -294,8 +301,8 @@ def map_frame(frame: DetectionFrame, T_world_camera: np.ndarray, cfg: MappingCon
                          "check the detector's score threshold and NMS)" % (n, cap, cap, n - cap)))
     masks: List[Optional[np.ndarray]] = [None] * len(instances)
     if cfg.exclusive_masks:
-        mapped = [j for j, inst in enumerate(instances) if j not in skip
-                  and math.isfinite(inst.score) and inst.score >= cfg.min_score]
+        mapped = [j for j, inst in enumerate(instances)
+                  if j not in skip and not score_refusal(inst.score, cfg)]
         if len(mapped) > 1:
             for j, m in zip(mapped, exclusive_masks([instances[j].box for j in mapped],
                                                     [instances[j].mask for j in mapped])):

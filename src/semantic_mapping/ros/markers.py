@@ -13,21 +13,17 @@ from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from semantic_mapping.colours import PALETTE, class_colour  # noqa: F401 (re-exported)
+from semantic_mapping.colours import class_colour
 from semantic_mapping.types import ObjectRecord, OrientedBox
+from semantic_mapping.world.prior import box_corners
 
 BOX_NS = 'boxes'
 LABEL_NS = 'labels'
 
 # the 12 edges of a box as pairs of corner indices; corner i has sign bits (x, y, z) of i
+# (the order of semantic_mapping.world.prior.box_corners)
 _EDGES = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [0, 2], [1, 3], [4, 6], [5, 7],
                    [0, 4], [1, 5], [2, 6], [3, 7]])
-_SIGNS = np.array([[(i >> 2) & 1, (i >> 1) & 1, i & 1] for i in range(8)], dtype=np.float64) - 0.5
-
-
-def box_corners(box: OrientedBox) -> np.ndarray:
-    """(8, 3) float64 corners of an oriented box, metres."""
-    return np.asarray(box.center) + (_SIGNS * np.asarray(box.extent)) @ np.asarray(box.R).T
 
 
 def box_edges(box: OrientedBox) -> np.ndarray:

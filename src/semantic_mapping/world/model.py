@@ -184,12 +184,10 @@ class WorldModel:
             if ob is not None:
                 self._clock = max(self._clock, ob.stamp)
 
-    def _candidates(self, ob: Observation) -> List[reid.Candidate]:
-        """The objects within ``search_radius`` of the observation's centroid and their
-        distances, metres (map order); for a tracked observation, within
-        :func:`~semantic_mapping.world.reid.track_radius` (the object its track followed may
-        lie farther; only that one may match beyond ``search_radius``)."""
-        ids, dist = self._index.near(ob.centroid, reid.track_radius(ob, self.cfg))
+    def _candidates(self, ob: Observation, radius: float) -> List[reid.Candidate]:
+        """The objects within ``radius`` metres of the observation's centroid and their
+        distances, metres (map order)."""
+        ids, dist = self._index.near(ob.centroid, radius)
         return [(self._objects[oid], d) for oid, d in zip(ids.tolist(), dist.tolist())]
 
     def _match_frame(self, prepared: Sequence[Optional[Observation]]
@@ -209,11 +207,14 @@ class WorldModel:
             if ob is None:
                 oid = None
             elif ob.dynamic:
-                oid = reid.match_dynamic(ob, self._candidates(ob), self._objects.values(), taken)
+                oid = reid.match_dynamic(ob, self._candidates(ob, self.cfg.search_radius),
+                                       self._objects.values(), taken)
                 if oid is not None:
                     taken.add(oid)
             else:
-                oid, others = reid.reidentify(ob, self._candidates(ob), self.cfg)
+                # the track's object may lie beyond search_radius (reid.track_radius)
+                oid, others = reid.reidentify(
+                    ob, self._candidates(ob, reid.track_radius(ob, self.cfg)), self.cfg)
             targets.append(oid)
             fragments.append(others)
         self._split_switched_tracks(prepared, targets)

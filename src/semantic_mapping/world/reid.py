@@ -163,6 +163,7 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
         return None, []
     thr = cfg.dice_threshold
     near, ob_grown = _view_cells(ob, cfg)
+    grown: Optional[np.ndarray] = None
     best, best_key, best_label = None, None, ''
     tracked, tracked_d, tracked_label = None, math.inf, ''
     same: List[int] = []
@@ -180,11 +181,12 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
         if cfg.max_size_ratio > 0 and ob.keys.size > cfg.max_size_ratio * obj.keys.size:
             # too small a part of the view to match it; of the view's label and inside it,
             # a fragment of what the view saw (fused with the match, fusion_refusal checks)
-            if same_label and cfg.fuse_fragments and contained_share(
-                    obj, ob_grown if ob_grown is not None
-                    else occupancy.dilate_keys(ob.keys, cfg.dice_tolerance)) \
-                    >= CONTAINED_SHARE:
-                same.append(obj.id)
+            if same_label and cfg.fuse_fragments:
+                if grown is None:           # the view grown by the tolerance, once
+                    grown = ob_grown if ob_grown is not None \
+                        else occupancy.dilate_keys(ob.keys, cfg.dice_tolerance)
+                if contained_share(obj, grown) >= CONTAINED_SHARE:
+                    same.append(obj.id)
             continue
         if same_label or cfg.cross_label_dice == 'local':
             dice = overlap(ob, obj, near, cfg.dice_tolerance, ob_grown)
