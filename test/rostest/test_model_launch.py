@@ -21,7 +21,9 @@ import unittest
 import rospy
 import rostest
 
-from semantic_mapping.detection.models import DEFAULT_NAME, cache_dir, default_model, read_manifest
+from semantic_mapping.detection.models import (DEFAULT_NAME, cache_dir, default_model,
+                                               read_manifest, sha256_file)
+from semantic_mapping.paths import SHARED_MODEL
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.realpath(__file__)), '..'))
 from support.session import RosSession  # noqa: E402
@@ -98,11 +100,18 @@ class ModelLaunchTest(unittest.TestCase):
     def test_the_default_model_is_found_without_the_environment(self):
         path = os.path.join(cache_dir(), DEFAULT_NAME)
         out = self._starts_with_default_model('plain', None)
-        source = read_manifest(path)['source']
-        logged = re.search(r'float32 export of (\S+) ', out)
+        logged = re.search(r'float32 export of (\S+) \(sha256 (\w+) of source (\w+)\)', out)
         self.assertIsNotNone(logged, out[-3000:])
-        # the same file, whichever checkout (or symlink to ../shared) built the cache
-        self.assertEqual(os.path.realpath(logged.group(1)), os.path.realpath(source))
+        # with the variable unset the node's source is the shared model beside the repository,
+        # checked by hash against the manifest (which may name another checkout's copy of the
+        # same file: the cache is per user, not per checkout)
+        repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
+        beside = os.path.join(os.path.dirname(repo), 'shared', *SHARED_MODEL)
+        self.assertEqual(os.path.realpath(logged.group(1)), os.path.realpath(beside))
+        manifest = read_manifest(path)
+        self.assertEqual(logged.group(2), manifest['sha256'][:12])
+        self.assertEqual(logged.group(3), sha256_file(beside)[:12])
+        self.assertEqual(logged.group(3), manifest['source_sha256'][:12])
 
     def test_an_intact_cached_export_is_used_without_the_shared_model(self):
         out = self._starts_with_default_model('noshared', os.path.join(self.tmp, 'nowhere'))
