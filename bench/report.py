@@ -116,6 +116,20 @@ GOALS: List[Goal] = [
     Goal('Live pipeline, ~3 objects per frame: highest input rate kept up with, zero drops',
          'bench_e2e', r'^live ~3 objects per frame: sustained rate', 30.0, '>=',
          '11 FPS at ~2 objects per frame', unit='Hz'),
+    Goal('Message path: DetectionArray (640x480 depth, 3 masks) serialize, CPU', 'bench_messages',
+         r'^message: DetectionArray 640x480, 3 masks: serialize$', None, '', '-'),
+    Goal('Message path: DetectionArray (640x480 depth, 3 masks) deserialize, CPU', 'bench_messages',
+         r'^message: DetectionArray 640x480, 3 masks: deserialize$', None, '', '-'),
+    Goal('Message path: DetectionArray through TCPROS at 30 Hz, subscriber CPU per message '
+         '(the nodes\' 256 KiB receive buffer)', 'bench_messages',
+         r'^transport: DetectionArray 640x480, 3 masks received, buff_size 256 KiB', None, '', '-'),
+    Goal('Message path: the same with the 16 MiB receive buffer used before', 'bench_messages',
+         r'^transport: DetectionArray 640x480, 3 masks received, buff_size 16 MiB', None, '', '-'),
+    Goal('Message path: DetectionArray through TCPROS at 30 Hz, publisher CPU per message',
+         'bench_messages', r'^transport: DetectionArray 640x480, 3 masks sent', None, '', '-'),
+    Goal('Message path: rgb8 640x480 image through TCPROS at 30 Hz, subscriber CPU per message '
+         '(256 KiB buffer)', 'bench_messages',
+         r'^transport: rgb8 640x480 Image received, buff_size 256 KiB', None, '', '-'),
     Goal('Building (36 rooms, 1077 objects): objects seen in enough frames to confirm them '
          '(3 within 10 s) that the map holds', 'bench_building',
          r'^building: seen objects the map holds', 100.0, '>=', '-', unit='%'),

@@ -44,7 +44,7 @@ from semantic_mapping.ros.conversions import (ConversionError, image_to_depth, i
                                               image_to_rgb, instance_to_msg, stamp_to_sec,
                                               intrinsics_from_camera_info, numpy_to_image)
 from semantic_mapping.ros.diagnostics import StatsPublisher
-from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
+from semantic_mapping.ros.worker import RECV_BUFFER, KeyedThrottle, LatestWorker
 from semantic_mapping.timing import StageStats
 from semantic_mapping.types import Instance
 
@@ -198,13 +198,12 @@ class DetectionNode:
                                    failed='failed_frames', log_error=rospy.logerr,
                                    throttle=self.throttle, prefix=self.name,
                                    name='detection_worker', describe=_describe)
-        big = 1 << 24
-        subs = [message_filters.Subscriber('~color', Image, queue_size=2, buff_size=big),
-                message_filters.Subscriber('~depth', Image, queue_size=2, buff_size=big),
+        subs = [message_filters.Subscriber('~color', Image, queue_size=2, buff_size=RECV_BUFFER),
+                message_filters.Subscriber('~depth', Image, queue_size=2, buff_size=RECV_BUFFER),
                 message_filters.Subscriber('~camera_info', CameraInfo, queue_size=2)]
         if backend.needs_instance_mask:
             subs.append(message_filters.Subscriber('~instance_mask', Image, queue_size=2,
-                                                   buff_size=big))
+                                                   buff_size=RECV_BUFFER))
         self.sync = message_filters.ApproximateTimeSynchronizer(subs, cfg.sync_queue_size,
                                                                 cfg.sync_slop)
         self.sync.registerCallback(self._on_frame)

@@ -35,7 +35,7 @@ from semantic_mapping.msg import DetectionArray, ObjectArray
 from semantic_mapping.ros.conversions import (ConversionError, msg_to_frame_skipping,
                                               object_to_msg, stamp_to_sec, transform_to_matrix)
 from semantic_mapping.ros.diagnostics import StatsPublisher
-from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
+from semantic_mapping.ros.worker import RECV_BUFFER, KeyedThrottle, LatestWorker
 from semantic_mapping.timing import StageStats
 
 #: Counters the node publishes on /diagnostics (all start at 0).
@@ -382,7 +382,7 @@ class MappingNode:
                                    throttle=self.throttle, prefix=rospy.get_name(),
                                    name='mapping_worker', describe=_describe)
         self.sub = rospy.Subscriber('~detections', DetectionArray, self._on_detections,
-                                    queue_size=1, buff_size=1 << 24, tcp_nodelay=True)
+                                    queue_size=1, buff_size=RECV_BUFFER, tcp_nodelay=True)
         rospy.loginfo('%s: mapping %s into %r, publishing %s', rospy.get_name(),
                       self.sub.resolved_name, cfg.world_frame, self.pub.resolved_name)
 

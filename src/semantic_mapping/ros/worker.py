@@ -103,6 +103,15 @@ class KeyedThrottle:
         return True
 
 
+#: ``buff_size`` (bytes) of the subscriptions that carry images, DetectionArrays and
+#: ObjectArrays. rospy's receive thread calls ``socket.recv(buff_size)``, which allocates a buffer
+#: of that size on every call: 16 MiB cost 0.5 ms more CPU per 900 kB image than 256 KiB
+#: (measured: 1.72-1.77 against 1.21-1.27 ms per rgb8 640x480 message at 30 Hz). The usual advice
+#: of a buffer larger than the message keeps a slow callback from reading a backlog one message at
+#: a time; here every callback only hands the message to a :class:`LatestWorker`, so the receive
+#: thread never falls behind and a smaller buffer loses nothing.
+RECV_BUFFER = 1 << 18
+
 _EMPTY = object()
 
 

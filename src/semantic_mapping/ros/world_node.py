@@ -38,7 +38,7 @@ from visualization_msgs.msg import MarkerArray
 from semantic_mapping.msg import ObjectArray
 from semantic_mapping.ros import conversions, markers
 from semantic_mapping.ros.diagnostics import StatsPublisher
-from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
+from semantic_mapping.ros.worker import RECV_BUFFER, KeyedThrottle, LatestWorker
 from semantic_mapping.srv import (CleanUp, CleanUpResponse, GetAllObjects, GetAllObjectsResponse,
                                   LoadMap, LoadMapResponse, QueryObjects, QueryObjectsResponse,
                                   RemoveObjects, RemoveObjectsResponse, SaveMap, SaveMapResponse)
@@ -153,7 +153,7 @@ class WorldNode:
             rospy.Service('~load_map', LoadMap, self._srv_load),
         ]
         self.sub = rospy.Subscriber('~observations', ObjectArray, self._on_objects, queue_size=2,
-                                    buff_size=1 << 24)
+                                    buff_size=RECV_BUFFER)
         self._threads: List[_Periodic] = []
         if cfg.cleanup_period > 0:
             self._threads.append(_Periodic(cfg.cleanup_period, self._clean_up, 'clean-up'))
