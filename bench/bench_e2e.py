@@ -1,6 +1,6 @@
 """End to end: the offline mapper's frames per second and the live pipeline's sustained rate.
 
-``python -m bench bench_e2e`` (or ``python bench/bench_e2e.py [--only offline|live]``):
+``python -m bench bench_e2e`` (or ``python bench/bench_e2e.py [--only offline|live|live-onnx]``):
 
 - offline mapper (:class:`semantic_mapping.ros.offline.OfflineMapper`, what
   ``tools/offline_mapper`` runs), each run twice back to back: serial (``--workers 0``, records
@@ -20,7 +20,13 @@
   1.5, 2, 3 (15-90 Hz; it stops once more than half the frames are lost): frames mapped per second, frames dropped (played colour frames that never
   reached the world model; per node: detection ``dropped_frames``, mapping
   ``frames_dropped_busy``, world ``dropped``, and what the subscriber queues lost), and the
-  highest input rate with zero drops.
+  highest input rate with zero drops;
+- the live pipeline with the real network (``backend:=onnx``, the default model, CPU) while
+  ``rosbag play -r 1`` plays the first ``KITCHEN_LIVE_FRAMES`` frames of the real clip at its
+  30 Hz: the detection node takes the newest frame whenever it is free, so the records are the
+  frames detected and mapped per second, the frames it skipped, and the lag growth (arrival at
+  ``/objects`` minus the frame's stamp, last tenth against first: ~0 s when the graph does not
+  fall behind the camera).
 
 The recordings are cached in ``bench/out/cache/`` (made once; ~1 minute).
 """
@@ -34,7 +40,7 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')   # as the nodes and tools run Open3D
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -51,6 +57,8 @@ LAB_SECONDS = 10.0
 #: ground-truth instances with fewer visible pixels are left out: ~3 objects per frame in the lab
 MIN_PIXELS_3 = 7000
 KITCHEN_FRAMES = 40
+#: frames of the real clip the live ONNX run plays (10 s at 30 Hz)
+KITCHEN_LIVE_FRAMES = 300
 #: interleaved serial / pipelined runs of the ~3 objects per frame offline measurement
 OFFLINE_REPEAT = 3
 RATES = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0)
@@ -77,6 +85,16 @@ def kitchen_bag() -> Optional[str]:
         log('no %s: the ONNX run is skipped' % folder)
         return None
     return bags.frames_bag(folder, CACHE, KITCHEN_FRAMES, timeout=600)
+
+
+def kitchen_live_bag() -> Optional[str]:
+    """The first KITCHEN_LIVE_FRAMES frames of the shared redkitchen clip as a bag (None without
+    the shared data)."""
+    folder = shared_path('data', 'redkitchen')
+    if not os.path.isdir(folder):
+        log('no %s: the live ONNX run is skipped' % folder)
+        return None
+    return bags.frames_bag(folder, CACHE, KITCHEN_LIVE_FRAMES, timeout=900)
 
 
 def configs(**det: Any):
@@ -201,6 +219,7 @@ class Listener:
         self.rospy = rospy
         self.lock = threading.Lock()
         self.objects = 0
+        self.arrivals: List[Tuple[float, float]] = []    # (wall time, frame stamp) of /objects
         self.diag: Dict[str, Dict[str, str]] = {}
         self.subs = [rospy.Subscriber('/objects', ObjectArray, self._on_objects, queue_size=100),
                      rospy.Subscriber('/diagnostics', DiagnosticArray, self._on_diag,
@@ -211,11 +230,27 @@ class Listener:
     def reset(self) -> None:
         with self.lock:
             self.objects = 0
+            self.arrivals = []
             self.diag = {}
 
     def _on_objects(self, msg) -> None:
+        now = time.monotonic()
         with self.lock:
             self.objects += 1
+            self.arrivals.append((now, msg.header.stamp.to_sec()))
+
+    def lag_growth(self) -> Optional[float]:
+        """How much later (s) the last tenth of the frames reached /objects than the first tenth,
+        relative to when the camera took them: the median of (arrival - stamp) over the last
+        tenth minus that over the first. ~0 when the graph keeps up with the input (it may drop
+        frames), growing with the run's length when a queue builds up. None with < 20 frames."""
+        with self.lock:
+            a = np.asarray(self.arrivals, dtype=np.float64)
+        if len(a) < 20:
+            return None
+        lag = a[:, 0] - a[:, 1]
+        k = max(len(a) // 10, 1)
+        return float(np.median(lag[-k:]) - np.median(lag[:k]))
 
     def _on_diag(self, msg) -> None:
         with self.lock:
@@ -320,14 +355,16 @@ def live_config_dir(min_pixels: int) -> str:
 
 
 def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
-         variants: Sequence[Optional[int]] = (None, MIN_PIXELS_3)) -> None:
+         variants: Sequence[Optional[int]] = (None, MIN_PIXELS_3),
+         kitchen: Optional[str] = None) -> None:
     """The live graph at each ``rosbag play`` rate, for each of ``variants`` (one rospy
     session for all: rospy cannot start twice in a process): None = every ground-truth
     instance (records ``live ...``), a number = instances with fewer visible pixels left out
-    (``live ~3 objects per frame: ...``)."""
+    (``live ~3 objects per frame: ...``); then, given the ``kitchen`` bag, the real network at
+    30 Hz (:func:`live_onnx`)."""
     from support.session import RosSession, wait_until_settled
 
-    n_color, end_time, topics = bag_frames(bag)
+    n_color, end_time, topics = bag_frames(bag) if variants else (0, 0.0, [])
     with RosSession() as ros:
         ros.init_node('bench_e2e')
         import rospy
@@ -407,8 +444,72 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
                 records.append(record('%s sustained rate (zero drops)' % prefix, 'Hz',
                                       [sustained], rates=list(rates), detector='ground_truth',
                                       bag=os.path.basename(bag), min_pixels=min_pixels or 1))
+            if kitchen is not None:
+                live_onnx(ros, lis, kitchen, records)
         finally:
             rospy.signal_shutdown('bench done')
+
+
+def live_onnx(ros, lis: 'Listener', bag: str, records: List[Dict[str, Any]]) -> None:
+    """The live graph with the real network (default model, CPU) while ``rosbag play -r 1``
+    plays the real clip at its 30 Hz: the detection node takes the newest frame whenever it is
+    free (the others count as its ``dropped_frames``), so it maps what it can; records the
+    frames detected and mapped per second, the drops, and the lag growth (does the graph fall
+    behind the camera?)."""
+    from support.session import wait_until_settled
+    n_color, end_time, topics = bag_frames(bag)
+    map_dir = tempfile.mkdtemp(prefix='bench_e2e_map_')
+    launch = ros.launch('semantic_mapping', 'semantic_mapping.launch',
+                        ['use_sim_time:=true', 'backend:=onnx', 'map_dir:=%s' % map_dir],
+                        log_name='roslaunch_onnx')
+    try:
+        ros.wait_for_nodes(['/detection', '/mapping', '/world'], timeout=120)
+        _wait_subscribed(ros, {'/detection_results': '/mapping', '/objects': '/world'})
+        time.sleep(3.0)     # the model is loaded and warmed up before the first frame
+        lis.reset()
+        cpu0 = node_cpu(launch.pid)
+        t0 = time.monotonic()
+        play = ros.popen(['rosbag', 'play', '--clock', '-q', '--wait-for-subscribers', '-r', '1',
+                          bag, '--topics'] + topics, log_name='rosbag_play_onnx')
+        play_cpu = wait_cpu(play, n_color / BAG_HZ * 3 + 60)
+        t_play = time.monotonic() - t0
+        t_sim = [end_time]
+
+        def poll():
+            t_sim[0] += 0.1
+            lis.tick_clock(t_sim[0])
+            return (lis.objects, lis.counter('/world', 'frames'))
+        wait_until_settled(poll, timeout=20.0, quiet=3.0, interval=0.1)
+        cpu1 = node_cpu(launch.pid)
+        detected = lis.counter('/detection', 'frames')
+        det_drop = lis.counter('/detection', 'dropped_frames')
+        world = lis.counter('/world', 'frames')
+        growth = lis.lag_growth()
+        params = {'input_hz': BAG_HZ, 'play_rate': 1.0, 'frames_played': n_color,
+                  'played_in_s': round(t_play, 2), 'detected': detected,
+                  'detection_dropped': det_drop, 'world_frames': world,
+                  'objects_messages': lis.objects,
+                  'node_cpu_s': dict((k, round(cpu1[k] - cpu0.get(k, 0.0), 2)) for k in cpu1),
+                  'rosbag_play_cpu_s': round(play_cpu, 2), 'stage_median_ms': lis.medians(),
+                  'bag': os.path.basename(bag), 'load_average_1min': round(os.getloadavg()[0], 2)}
+        prefix = 'live onnx (default model, CPU), real clip at 30 Hz:'
+        records.append(record('%s frames detected per second' % prefix, 'frames/s',
+                              [detected / max(t_play, 1e-9)], **params))
+        records.append(record('%s frames mapped per second' % prefix, 'frames/s',
+                              [world / max(t_play, 1e-9)], **params))
+        records.append(record('%s frames the detection node skipped (newest wins)' % prefix,
+                              'frames', [det_drop], **params))
+        if growth is not None:
+            records.append(record('%s lag growth, last tenth vs first' % prefix, 's', [growth],
+                                  **params))
+        log('%s %d of %d frames detected, %d reached the world node in %.1f s (%.1f / %.1f per s); '
+            'detection skipped %d; lag growth %s s; CPU s: nodes %s, rosbag play %.1f; stage '
+            'medians ms %s' % (prefix, detected, n_color, world, t_play, detected / t_play,
+                               world / t_play, det_drop,
+                               'n/a' if growth is None else '%.3f' % growth,
+                               params['node_cpu_s'], play_cpu, params['stage_median_ms']))
+    finally:
+        ros.stop(launch)
 
 
 def _wait_subscribed(ros, wanted: Dict[str, str], timeout: float = 60.0) -> None:
@@ -424,7 +525,8 @@ def _wait_subscribed(ros, wanted: Dict[str, str], timeout: float = 60.0) -> None
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--only', choices=['offline', 'live'])
+    ap.add_argument('--only', choices=['offline', 'live', 'live-onnx'],
+                    help='one part (live-onnx: only the real network on the real clip, live)')
     ap.add_argument('--rates', type=float, nargs='+', default=list(RATES),
                     help='rosbag play rates for the live run')
     args = ap.parse_args()
@@ -440,6 +542,13 @@ def main() -> None:
 
 
 def measure_all(args, records: List[Dict[str, Any]], failures: List[str]) -> None:
+    if args.only == 'live-onnx':
+        kb = kitchen_live_bag()
+        if kb is None:
+            failures.append('no shared redkitchen clip for the live ONNX run')
+        else:
+            live('', records, (), variants=(), kitchen=kb)
+        return
     bag = lab_bag()
     if args.only in (None, 'offline'):
         # serial and pipelined interleaved, OFFLINE_REPEAT times for the goal's ~3 objects per
@@ -465,7 +574,7 @@ def measure_all(args, records: List[Dict[str, Any]], failures: List[str]) -> Non
             records.extend(acc.records())
     if args.only in (None, 'live'):
         try:
-            live(bag, records, args.rates)
+            live(bag, records, args.rates, kitchen=kitchen_live_bag())
         except Exception as exc:  # noqa: BLE001 - keep the offline records
             failures.append('live pipeline: %s: %s' % (type(exc).__name__, exc))
 

@@ -116,6 +116,12 @@ GOALS: List[Goal] = [
     Goal('Live pipeline, ~3 objects per frame: highest input rate kept up with, zero drops',
          'bench_e2e', r'^live ~3 objects per frame: sustained rate', 30.0, '>=',
          '11 FPS at ~2 objects per frame', unit='Hz'),
+    Goal('Live pipeline, ONNX detector (default model, CPU), real clip played at 30 Hz: frames '
+         'mapped per second (the detection node takes the newest frame when free)', 'bench_e2e',
+         r'^live onnx .*: frames mapped per second$', None, '', '11 FPS', unit='frames/s'),
+    Goal('Live pipeline, ONNX detector, real clip at 30 Hz: lag growth over the run (last tenth '
+         'of the frames vs the first; ~0 = it does not fall behind)', 'bench_e2e',
+         r'^live onnx .*: lag growth', None, '', '-', unit='s'),
     Goal('Message path: DetectionArray (640x480 depth, 3 masks) serialize, CPU', 'bench_messages',
          r'^message: DetectionArray 640x480, 3 masks: serialize$', None, '', '-'),
     Goal('Message path: DetectionArray (640x480 depth, 3 masks) deserialize, CPU', 'bench_messages',
