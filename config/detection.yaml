@@ -15,6 +15,7 @@ mask_threshold: 0.5           # mask probability threshold
 min_mask_pixels: 1            # drop instances whose mask has fewer pixels
 sync_slop: 0.05               # s, ApproximateTimeSynchronizer slop
 sync_queue_size: 10           # messages per topic kept by the synchronizer
+worker_queue: 1               # frames waiting for the worker (oldest skipped beyond); 1 = newest only
 log_every: 300                # frames between timing log lines, 0 = never
 tracker:                      # ByteTrack (defaults of the paper's reference code but new_track_thresh)
   track_high_thresh: 0.5      # high-score detections (first association)

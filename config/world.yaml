@@ -52,6 +52,7 @@ confirm_window: 10.0          # s ... within this window; unconfirmed older ones
 dynamic_labels: [person]      # replaced by their latest observation, not accumulated
 dynamic_timeout: 3.0          # s, dynamic objects unseen this long are removed
 cleanup_period: 1.0           # s, clean-up thread period, 0 = only via ~clean_up
+worker_queue: 3               # frames waiting for the update thread (oldest dropped beyond)
 # Output
 publish_rate: 1.0             # Hz, ~objects (and ~markers, ~map_cloud while subscribed), 0 = off
 marker_text_size: 0.1         # m, RViz text height

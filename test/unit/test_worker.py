@@ -69,6 +69,47 @@ def test_newest_item_wins_and_replaced_ones_are_counted():
         assert w.stop()
 
 
+def test_a_deeper_queue_keeps_a_burst_in_order_and_drops_only_the_oldest_beyond_it():
+    h = Recorder()
+    h.block = True
+    w, stats, _ = make_worker(h, depth=3)
+    try:
+        w.put(1)
+        assert h.started.wait(WAIT)          # 1 is being handled
+        for i in (2, 3, 4):                  # a burst the queue holds
+            w.put(i)
+        assert w.waiting == 3
+        assert 'frames_dropped_busy' not in stats.counters()
+        w.put(5)                             # one more: the oldest waiting (2) goes
+        w.put(6)                             # and then 3
+        assert stats.counters().get('frames_dropped_busy') == 2
+        h.gate.set()
+        wait_for(lambda: h.items == [1, 4, 5, 6])
+        assert w.waiting == 0 and w.handled == 4
+    finally:
+        assert w.stop()
+
+
+def test_a_queue_holds_at_least_one_item():
+    with pytest.raises(ValueError, match='at least 1'):
+        make_worker(Recorder(), depth=0)
+
+
+def test_stop_drops_every_waiting_item():
+    h = Recorder()
+    h.block = True
+    w, stats, _ = make_worker(h, depth=4)
+    w.put(1)
+    assert h.started.wait(WAIT)
+    for i in (2, 3, 4):
+        w.put(i)
+    assert not w.stop(timeout=0)             # stopped, the queue emptied; 1 still runs
+    assert w.waiting == 0
+    h.gate.set()
+    assert w.stop(WAIT)
+    assert h.items == [1]
+
+
 def test_nothing_is_counted_while_the_worker_keeps_up():
     h = Recorder()
     w, stats, _ = make_worker(h)

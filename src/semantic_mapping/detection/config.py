@@ -238,6 +238,9 @@ class DetectionConfig:
         min_mask_pixels: instances whose mask has fewer pixels are dropped.
         sync_slop: ApproximateTimeSynchronizer slop, seconds.
         sync_queue_size: ApproximateTimeSynchronizer queue size, messages per topic.
+        worker_queue: frames that may wait for the detection worker; beyond it the oldest
+            waiting one is skipped (``dropped_frames``). 1: always the newest frame, for a
+            detector slower than the camera (the network on a CPU).
         log_every: log the per-stage timing summary every this many frames (0 = never).
         tracker: ByteTrack parameters.
         ground_truth: imperfections of the ``ground_truth`` backend (``preset: exact`` with all
@@ -258,6 +261,7 @@ class DetectionConfig:
     min_mask_pixels: int = 1
     sync_slop: float = 0.05
     sync_queue_size: int = 10
+    worker_queue: int = 1
     log_every: int = 300
     tracker: TrackerConfig = dataclasses.field(default_factory=TrackerConfig)
     ground_truth: GroundTruthConfig = dataclasses.field(default_factory=GroundTruthConfig)
@@ -275,3 +279,5 @@ class DetectionConfig:
             raise ValueError('intra_op_threads must be >= 0, got %r' % self.intra_op_threads)
         if self.sync_slop <= 0 or self.sync_queue_size < 1:
             raise ValueError('sync_slop must be > 0 s and sync_queue_size >= 1')
+        if self.worker_queue < 1:
+            raise ValueError('worker_queue must be >= 1 frame, got %r' % self.worker_queue)

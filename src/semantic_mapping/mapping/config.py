@@ -82,6 +82,9 @@ class MappingConfig:
         stamp_jump_reset: when the stamps on /tf (per child frame) or of the frames jump back
             by more than this many seconds (a bag loop without simulated time), the tf buffer
             is cleared (static transforms kept); ROS time jumping back always clears it.
+        worker_queue: frames that may wait for the mapping worker; beyond it the oldest
+            waiting one is dropped (``frames_dropped_busy``). More than 1 absorbs a burst
+            (a slow frame, another node on the core) at up to that many frames of latency.
         stats_period: seconds between /diagnostics messages; 0 = off.
         stats_log_every: seconds between timing log lines; 0 = never.
     """
@@ -112,12 +115,15 @@ class MappingConfig:
     box: str = 'minimal'
     cloud: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
     stamp_jump_reset: float = 1.0
+    worker_queue: int = 3
     stats_period: float = 1.0
     stats_log_every: float = 30.0
 
     def __post_init__(self) -> None:
         if not self.world_frame:
             raise ValueError('world_frame must not be empty')
+        if self.worker_queue < 1:
+            raise ValueError('worker_queue must be >= 1 frame, got %r' % self.worker_queue)
         if not self.tf_timeout >= 0.0:
             raise ValueError('tf_timeout must be >= 0 seconds, got %r' % self.tf_timeout)
         if not self.tf_cache_time > 0.0:

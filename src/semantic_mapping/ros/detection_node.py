@@ -197,7 +197,8 @@ class DetectionNode:
         self.worker = LatestWorker(self._handle_frame, self.stats, dropped='dropped_frames',
                                    failed='failed_frames', log_error=rospy.logerr,
                                    throttle=self.throttle, prefix=self.name,
-                                   name='detection_worker', describe=_describe)
+                                   name='detection_worker', describe=_describe,
+                                   depth=cfg.worker_queue)
         subs = [message_filters.Subscriber('~color', Image, queue_size=2, buff_size=RECV_BUFFER),
                 message_filters.Subscriber('~depth', Image, queue_size=2, buff_size=RECV_BUFFER),
                 message_filters.Subscriber('~camera_info', CameraInfo, queue_size=2)]

@@ -11,7 +11,7 @@ Topics (private names; ``launch/mapping.launch`` remaps them):
 Split in three so that the work can be tested and benchmarked without a master:
 :class:`ResettingTfListener` (fills a tf2 buffer; clears it when time jumps backwards),
 :class:`MappingProcessor` (message -> ObjectArray message, tf2 lookup included; no publishers
-or subscribers) and :class:`MappingNode` (subscriber, newest-wins queue of one, worker thread,
+or subscribers) and :class:`MappingNode` (subscriber, bounded newest-wins queue, worker thread,
 publisher, diagnostics).
 """
 
@@ -347,8 +347,9 @@ class MappingProcessor:
 
 
 class MappingNode:
-    """Subscriber, newest-wins queue of one (:class:`~semantic_mapping.ros.worker.LatestWorker`,
-    ``frames_dropped_busy``), publisher and diagnostics around :class:`MappingProcessor`.
+    """Subscriber, newest-wins queue of ``worker_queue`` frames
+    (:class:`~semantic_mapping.ros.worker.LatestWorker`, ``frames_dropped_busy``), publisher and
+    diagnostics around :class:`MappingProcessor`.
 
     Attributes:
         worker: runs :meth:`_handle` on each newest frame; an unexpected error drops the frame
@@ -380,7 +381,8 @@ class MappingNode:
                                    dropped='frames_dropped_busy',
                                    failed='frames_dropped_bad_input', log_error=rospy.logerr,
                                    throttle=self.throttle, prefix=rospy.get_name(),
-                                   name='mapping_worker', describe=_describe)
+                                   name='mapping_worker', describe=_describe,
+                                   depth=cfg.worker_queue)
         self.sub = rospy.Subscriber('~detections', DetectionArray, self._on_detections,
                                     queue_size=1, buff_size=RECV_BUFFER, tcp_nodelay=True)
         rospy.loginfo('%s: mapping %s into %r, publishing %s', rospy.get_name(),

@@ -1,14 +1,15 @@
-"""The one latest-frame-wins worker and the one keyed log throttle that every node uses.
+"""The one newest-frames-win worker and the one keyed log throttle that every node uses.
 
 Contract: nothing here blocks a ROS callback, and nothing here raises out of the worker
 thread. The module imports no ROS; a node passes in rospy's log functions (``rospy.logwarn``,
 ``rospy.logerr``), so the lines still go to ``/rosout``, and tests pass a list's ``append``.
 
-- :class:`LatestWorker`: a thread with a queue of one. :meth:`~LatestWorker.put` (from a
-  subscriber callback) replaces an item still waiting and counts it in the node's
+- :class:`LatestWorker`: a thread with a bounded queue (``depth`` items, the node's
+  ``worker_queue`` parameter). :meth:`~LatestWorker.put` (from a subscriber callback) drops the
+  oldest item still waiting when the queue is full and counts it in the node's
   :class:`~semantic_mapping.timing.StageStats` under the node's own counter name
-  (``dropped_frames``, ``frames_dropped_busy``, ``dropped``), so a node never falls behind its
-  input. An exception from the handler is counted, logged with its traceback (throttled) and
+  (``dropped_frames``, ``frames_dropped_busy``, ``dropped``), so a node never falls more than
+  ``depth`` items behind its input. An exception from the handler is counted, logged with its traceback (throttled) and
   survived: the next item is handled as usual.
 - :class:`KeyedThrottle`: at most one line per kind of problem every ``period`` seconds, so
   one recurring problem does not hide another (``rospy.logwarn_throttle`` throttles per call
@@ -27,12 +28,13 @@ Usage::
 
 from __future__ import annotations
 
+import collections
 import os
 import re
 import threading
 import time
 import traceback
-from typing import Any, Callable, Dict, Optional, Tuple
+from typing import Any, Callable, Deque, Dict, Optional, Tuple
 
 from semantic_mapping.timing import StageStats
 
@@ -112,14 +114,16 @@ class KeyedThrottle:
 #: thread never falls behind and a smaller buffer loses nothing.
 RECV_BUFFER = 1 << 18
 
-_EMPTY = object()
-
-
 class LatestWorker:
-    """A worker thread that handles the newest item put: a queue of one, newest wins.
+    """A worker thread with a bounded queue where the newest items win.
 
     The thread starts in the constructor. Items are handled one at a time in the order they
-    were put, less those replaced while waiting; ``handle`` runs only on the worker thread.
+    were put; at most ``depth`` wait, and putting one more drops the oldest waiting item. With
+    ``depth`` 1 (a queue of one) the worker always takes the newest item, which suits a stage
+    slower than its input on average (the network on a CPU): it skips what it cannot do. A
+    larger ``depth`` absorbs bursts (a slow frame, another process on the core) of a stage
+    that keeps up on average, without dropping, and bounds the added latency to ``depth``
+    items. ``handle`` runs only on the worker thread.
 
     Args:
         handle: called with each item (e.g. a message, or a tuple of the messages of a frame).
@@ -131,6 +135,7 @@ class LatestWorker:
         prefix: starts every line (the node name).
         name: the thread's name.
         describe: item -> what it is, for the error line (default ``'a frame'``).
+        depth: items that may wait, >= 1.
 
     Attributes:
         handled: items handed to ``handle`` so far (failures included), int.
@@ -139,8 +144,12 @@ class LatestWorker:
     def __init__(self, handle: Callable[[Any], None], stats: StageStats, dropped: str,
                  failed: str, log_error: Callable[[str], None],
                  throttle: Optional[KeyedThrottle] = None, prefix: str = '',
-                 name: str = 'worker', describe: Optional[Callable[[Any], str]] = None):
+                 name: str = 'worker', describe: Optional[Callable[[Any], str]] = None,
+                 depth: int = 1):
+        if int(depth) < 1:
+            raise ValueError('a worker queue holds at least 1 item, got depth %r' % (depth,))
         self.handle = handle
+        self.depth = int(depth)
         self.stats = stats
         self.dropped = dropped
         self.failed = failed
@@ -150,24 +159,32 @@ class LatestWorker:
         self.describe = describe
         self.handled = 0
         self._cv = threading.Condition()
-        self._pending: Any = _EMPTY
+        self._pending: Deque[Any] = collections.deque()
         self._stopped = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
     def put(self, item: Any) -> None:
-        """Queue ``item``, replacing (and counting in ``dropped``) one still waiting; never
-        blocks for longer than a lock. Ignored after :meth:`stop`."""
+        """Queue ``item``; when ``depth`` items wait already, the oldest of them is dropped (and
+        counted in ``dropped``). Never blocks for longer than a lock. Ignored after
+        :meth:`stop`."""
         with self._cv:
             if self._stopped:
                 return
-            if self._pending is not _EMPTY:
+            if len(self._pending) >= self.depth:
+                self._pending.popleft()
                 self.stats.count(self.dropped)
-            self._pending = item
+            self._pending.append(item)
             self._cv.notify()
 
+    @property
+    def waiting(self) -> int:
+        """Items queued and not yet taken by the thread."""
+        with self._cv:
+            return len(self._pending)
+
     def stop(self, timeout: Optional[float] = 5.0) -> bool:
-        """Stop the thread: an item still waiting is not handled, the one being handled
+        """Stop the thread: the items still waiting are not handled, the one being handled
         finishes. Waits up to ``timeout`` seconds (None: no limit) for the thread to end.
 
         Returns:
@@ -176,7 +193,7 @@ class LatestWorker:
         """
         with self._cv:
             self._stopped = True
-            self._pending = _EMPTY
+            self._pending.clear()
             self._cv.notify_all()
         if threading.current_thread() is self._thread:
             return True
@@ -194,11 +211,11 @@ class LatestWorker:
         :meth:`stop`."""
         while True:
             with self._cv:
-                while self._pending is _EMPTY and not self._stopped:
+                while not self._pending and not self._stopped:
                     self._cv.wait()
                 if self._stopped:
                     return
-                item, self._pending = self._pending, _EMPTY
+                item = self._pending.popleft()
             self.handled += 1
             try:
                 self.handle(item)

@@ -143,7 +143,7 @@ class WorldNode:
                                    failed='failed_frames', log_error=rospy.logerr,
                                    throttle=self.throttle, prefix=self.name, name='world_update',
                                    describe=lambda msg: 'a frame of %d objects'
-                                   % len(msg.objects))
+                                   % len(msg.objects), depth=cfg.worker_queue)
         self.services = [
             rospy.Service('~remove_objects', RemoveObjects, self._srv_remove),
             rospy.Service('~query_objects', QueryObjects, self._srv_query),

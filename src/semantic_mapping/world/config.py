@@ -119,6 +119,9 @@ class WorldConfig:
             instead of accumulated.
         dynamic_timeout: a dynamic object not seen for this many seconds is removed by
             clean-up.
+        worker_queue: frames of observations that may wait for the update thread; beyond it
+            the oldest waiting one is dropped (``dropped``). More than 1 absorbs a burst at up
+            to that many frames of latency.
         publish_rate: rate of ``~objects`` (and of ``~markers`` / ``~map_cloud`` while
             subscribed), Hz; 0 = off.
         cleanup_period: period of the clean-up thread, seconds; 0 = only on request.
@@ -160,6 +163,7 @@ class WorldConfig:
     confirm_window: float = 10.0
     dynamic_labels: List[str] = dataclasses.field(default_factory=lambda: ['person'])
     dynamic_timeout: float = 3.0
+    worker_queue: int = 3
     publish_rate: float = 1.0
     cleanup_period: float = 1.0
     map_dir: str = ''
@@ -188,6 +192,8 @@ class WorldConfig:
 
         if not self.frame_id:
             raise ValueError('frame_id must not be empty')
+        if self.worker_queue < 1:
+            raise ValueError('worker_queue must be >= 1 frame, got %r' % self.worker_queue)
         for name in ('search_radius', 'dice_cell', 'confirm_window', 'dynamic_timeout',
                      'marker_text_size'):
             positive(name)
