@@ -1,7 +1,8 @@
-"""World model benchmark (issue 9): update time per object and per frame with 10, 100, 1000
-and 5000 objects stored; frame cost vs objects per frame (1, 2, 5, 10); Query and GetAll
+"""World model benchmark (issues 9 and 15): update time per object and per frame with 100, 1000
+and 10 000 objects stored; frame cost vs objects per frame (1, 2, 5, 10); Query and GetAll
 latency with and without clouds, in the core and through the service's message path; memory
-per object.
+per object; and how each cost grows from 1000 to 10 000 stored (``world growth ...`` records:
+the ratio of the CPU-time medians, 10 = linear in the number stored).
 
 Objects are synthetic, seeded: boxes of COCO-like furniture sizes whose visible faces are
 sampled at the default voxel size (0.03 m) with 4 mm noise, on a grid 1.5 m apart. A frame
@@ -13,7 +14,8 @@ map keeps its size). Every record has its wall time and, as ``... (CPU time)``, 
 time, which on a shared machine shows the cost without the waiting for other processes.
 
 Run: ``scripts/rosenv.sh .venv/bin/python bench/bench_world.py`` (``OMP_NUM_THREADS=1`` as the
-node's launch file sets); about 2-3 minutes on a 2-core VM. Records go to
+node's launch file sets); about 2-4 minutes on a 2-core VM (building the 10 000-object map and
+its first GetAll, which computes every reported cloud, take most of it). Records go to
 ``bench/out/bench_world.json`` (``bench.common``).
 """
 
@@ -43,7 +45,8 @@ STEP = 0.03
 SPACING = 1.5
 COLUMNS = 40            # objects per grid row
 FRAME = 5               # objects per frame where not varied
-STORED = (10, 100, 1000, 5000)
+STORED = (100, 1000, 10000)
+GROWTH = (1000, 10000)  # the stored counts the growth records compare
 PER_FRAME = (1, 2, 5, 10)
 FRAMES = 20             # timed frames per measurement
 
@@ -254,9 +257,12 @@ def bench_reads(records, worlds, rng):
         resp.serialize(buf)
         return buf.tell()
 
-    for n in (1000, 5000):
+    for n in STORED:
         world = worlds[n]
-        world.get_all()          # the reported clouds are cached after the first read
+        # the first read computes every object's reported cloud (cached until it changes)
+        wall, cpu = measure_wall_cpu(world.get_all, repeat=1)
+        add_time_records(records, 'get_all, core, first read, %d stored' % n, wall, cpu,
+                         stored=n)
         rows = (n + COLUMNS - 1) // COLUMNS
         centers = np.column_stack([rng.uniform(0, COLUMNS * SPACING, 200),
                                    rng.uniform(0, rows * SPACING, 200), np.zeros(200)])
@@ -268,6 +274,8 @@ def bench_reads(records, worlds, rng):
                          mean_found=float(np.mean(found)))
         wall, cpu = measure_wall_cpu(world.get_all, repeat=10 if n <= 1000 else 5, warmup=1)
         add_time_records(records, 'get_all, core, %d stored' % n, wall, cpu, stored=n)
+        add_time_records(records, 'get_all per object, core, %d stored' % n, wall, cpu,
+                         scale=n, stored=n)
         if object_to_msg is None:
             continue
         for clouds in (False, True):
@@ -281,7 +289,7 @@ def bench_reads(records, worlds, rng):
             add_time_records(records, 'query radius 2 m + response message, %s, %d stored'
                              % (tag, n), wall, cpu, stored=n, include_clouds=clouds)
             if clouds and n > 1000:
-                continue          # ~120 MB per response; the 1000-object figure scales
+                continue          # 120 MB and more per response; the 1000-object figure scales
 
             def get_all_srv():
                 return serialized_size(GetAllObjectsResponse(
@@ -290,6 +298,36 @@ def bench_reads(records, worlds, rng):
             wall, cpu = measure_wall_cpu(get_all_srv, repeat=3 if clouds else 5, warmup=1)
             add_time_records(records, 'get_all + response message, %s, %d stored' % (tag, n),
                              wall, cpu, stored=n, include_clouds=clouds, response_MB=size / 1e6)
+
+
+#: the costs compared by :func:`growth_records`: (what, the record name with %d for the count)
+GROWTH_COSTS = (
+    ('update per object, insert', 'update per object, insert, %d stored (CPU time)'),
+    ('update per object, merge same side', 'update per object, merge same side, %d stored (CPU time)'),
+    ('update per object, merge new side', 'update per object, merge new side, %d stored (CPU time)'),
+    ('query radius 2 m, core', 'query radius 2 m, core, %d stored (CPU time)'),
+    ('get_all per object, core', 'get_all per object, core, %d stored (CPU time)'),
+    ('get_all, core (the whole map)', 'get_all, core, %d stored (CPU time)'),
+    ('world arrays per object', 'world arrays per object, %d stored'),
+)
+
+
+def growth_records(records):
+    """For each cost of :data:`GROWTH_COSTS`: its median at ``GROWTH[1]`` stored over its median
+    at ``GROWTH[0]`` (CPU time where timed), as ``world growth A -> B stored: ...`` with the
+    param ``linear`` = B / A: sub-linear in the number stored = well under ``linear``. GetAll of
+    the whole map returns every object, so it grows linearly by definition; per object it does
+    not."""
+    by_name = {r['name']: r for r in records}
+    lo, hi = GROWTH
+    for what, name in GROWTH_COSTS:
+        a, b = by_name.get(name % lo), by_name.get(name % hi)
+        if a is None or b is None or a['median'] <= 0:
+            continue
+        records.append(record('world growth %d -> %d stored: %s' % (lo, hi, what), 'x',
+                              [b['median'] / a['median']], linear=hi / lo,
+                              clock='cpu' if 'CPU' in name else 'size',
+                              **{'median_%d' % lo: a['median'], 'median_%d' % hi: b['median']}))
 
 
 def bench_memory(records, rng):
@@ -318,6 +356,7 @@ def main():
     bench_reads(records, worlds, rng)
     worlds.clear()
     bench_memory(records, rng)
+    growth_records(records)
     records.append(record('load average during the world benchmark', '1-min',
                           [os.getloadavg()[0]], seconds=time.perf_counter() - t0))
     write_results('bench_world', records)

@@ -216,6 +216,25 @@ def evaluate_goals(records: Sequence[Record], goals: Sequence[Goal] = GOALS) -> 
                      if g.target is not None else '-').strip()
         rows.append({'what': g.what, 'thesis': g.thesis, 'goal': goal_text, 'record': r, 'met': met})
     rows.extend(sublinear_rows(records))
+    rows.extend(growth_rows(records))
+    return rows
+
+
+def growth_rows(records: Sequence[Record]) -> List[Dict[str, Any]]:
+    """World cost vs objects stored: one row per bench_world record named 'world growth A -> B
+    stored: ...' (the ratio of a cost's medians at B and A objects stored, param ``linear`` =
+    B / A); met when it is below ``linear`` (sub-linear in the number stored), except for the
+    whole-map GetAll, which returns every object and is shown without a goal."""
+    rows = []
+    for r in records:
+        linear = r.get('params', {}).get('linear')
+        if r.get('script') != 'bench_world' or linear is None or \
+                not r['name'].startswith('world growth'):
+            continue
+        whole = 'whole map' in r['name']
+        rows.append({'what': 'World: ' + r['name'][len('world '):], 'thesis': '-',
+                     'goal': '-' if whole else 'sub-linear (< %g x)' % linear,
+                     'met': None if whole else float(r['median']) < float(linear), 'record': r})
     return rows
 
 

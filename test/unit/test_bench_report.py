@@ -122,3 +122,34 @@ def test_keep_takes_the_scripts_not_run_from_the_previous_results(tmp_path):
     assert [r['median'] for r in model] == [30.0]
     plain = report.write_report(str(out), str(bench_dir), None)          # without keep
     assert {r['script'] for r in plain['records']} == {'bench_model'}
+
+
+def test_growth_rows_call_a_cost_sub_linear_only_below_the_stored_ratio():
+    records = [record('world growth 1000 -> 10000 stored: update per object, insert', 'x', [1.3],
+                      linear=10.0),
+               record('world growth 1000 -> 10000 stored: query radius 2 m, core', 'x', [12.0],
+                      linear=10.0),
+               record('world growth 1000 -> 10000 stored: get_all, core (the whole map)', 'x',
+                      [10.5], linear=10.0),
+               record('update per object, insert, 1000 stored', 'ms', [0.3], stored=1000)]
+    for r in records:
+        r['script'] = 'bench_world'
+    rows = {row['what']: row for row in report.growth_rows(records)}
+    assert len(rows) == 3
+    insert = rows['World: growth 1000 -> 10000 stored: update per object, insert']
+    assert insert['met'] is True and insert['goal'] == 'sub-linear (< 10 x)'
+    assert rows['World: growth 1000 -> 10000 stored: query radius 2 m, core']['met'] is False
+    whole = rows['World: growth 1000 -> 10000 stored: get_all, core (the whole map)']
+    assert whole['met'] is None and whole['goal'] == '-'
+
+
+def test_bench_world_growth_records_divide_the_cpu_medians():
+    from bench import bench_world
+    records = [record('update per object, insert, %d stored (CPU time)' % n, 'ms', [ms], stored=n)
+               for n, ms in ((100, 0.2), (1000, 0.3), (10000, 0.45))]
+    records.append(record('world arrays per object, 1000 stored', 'kB', [35.0], stored=1000))
+    bench_world.growth_records(records)
+    growth = [r for r in records if r['name'].startswith('world growth')]
+    assert [r['name'] for r in growth] == \
+        ['world growth 1000 -> 10000 stored: update per object, insert']   # arrays: no 10000
+    assert abs(growth[0]['median'] - 1.5) < 1e-12 and growth[0]['params']['linear'] == 10.0
