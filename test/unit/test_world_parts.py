@@ -64,17 +64,80 @@ def test_index_kept_in_place_answers_like_brute_force():
     assert 0 < len(rebuilt_at) < 40
 
 
-def test_index_rebuilds_when_a_row_moved_far():
-    index = CentroidIndex(rebuild_shift=0.5)
+def test_index_checks_a_row_that_moved_far_directly_and_rebuilds_only_past_the_limit():
+    index = CentroidIndex(rebuild_shift=0.5, max_unindexed=2)
     index.build([1, 2], [[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
     index.update({1: [0.2, 0.0, 0.0]}, {})
     assert index.tree_size == 2
     index.update({}, {3: [9.0, 0.0, 0.0]})
     assert index.tree_size == 2 and len(index) == 3     # the new row is checked directly
+    np.testing.assert_array_equal(index.direct_rows, [2])
     np.testing.assert_array_equal(index.near([9.0, 0.0, 0.0], 0.1)[0], [3])
     index.update({2: [4.0, 0.0, 0.0]}, {})               # moved 1 m > rebuild_shift
-    assert index.tree_size == 3
+    np.testing.assert_array_equal(index.direct_rows, [1, 2])
+    assert index.tree_size == 1
     np.testing.assert_array_equal(index.near([4.0, 0.0, 0.0], 0.1)[0], [2])
+    assert index.near([5.0, 0.0, 0.0], 0.1)[0].size == 0  # not where the tree has it
+    index.update({}, {4: [7.0, 0.0, 0.0]})               # 3 direct rows > max_unindexed
+    assert index.tree_size == 4 and index.direct_rows.size == 0
+    np.testing.assert_array_equal(index.near([4.0, 0.0, 0.0], 3.1)[0], [2, 4])
+
+
+def _answers(index, probes, radii):
+    return [(tuple(ids.tolist()), tuple(d.tolist())) for p in probes for r in radii
+            for ids, d in [index.near(p, r)]]
+
+
+def test_index_after_inserts_moves_and_removals_answers_as_one_built_from_scratch():
+    """The index kept in place (rows appended, moved near and far, removed, without a full
+    rebuild) holds the same rows in the same order and answers every query with the same IDs
+    and distances, bit for bit, as an index built from scratch on the current rows."""
+    rng = np.random.default_rng(7)
+    index = CentroidIndex(rebuild_shift=0.25, max_unindexed=16)
+    rows = {}
+    next_id = 1
+    probes = rng.uniform(-5, 5, (12, 3))
+    rebuilds = 0
+    for step in range(80):
+        inserted = {}
+        for _ in range(rng.integers(0, 4)):
+            inserted[next_id] = rng.uniform(-4, 4, 3)
+            next_id += 1
+        changed = {}
+        if rows:
+            for oid in rng.choice(list(rows), min(len(rows), 3), replace=False):
+                jump = rng.normal(0, 0.1, 3) if rng.random() < 0.7 else rng.normal(0, 1.0, 3)
+                changed[int(oid)] = rows[int(oid)] + jump
+        direct_before = index.direct_rows.size
+        index.update(changed, inserted)
+        rebuilds += index.direct_rows.size < direct_before
+        rows.update(changed)
+        rows.update(inserted)
+        if step % 5 == 4 and len(rows) > 4:
+            gone = [int(i) for i in rng.choice(list(rows), 3, replace=False)]
+            index.remove(gone)
+            for oid in gone:
+                del rows[oid]
+        fresh = CentroidIndex(rebuild_shift=0.25)
+        fresh.build(list(rows), list(rows.values()))
+        np.testing.assert_array_equal(index.ids, fresh.ids)
+        np.testing.assert_array_equal(index.centroids, fresh.centroids)
+        assert _answers(index, probes, (0.5, 1.5, 4.0, math.inf)) == \
+            _answers(fresh, probes, (0.5, 1.5, 4.0, math.inf))
+    assert 0 < rebuilds < 40         # neither rebuilt every step nor never
+
+
+def test_index_removal_keeps_the_tree_until_half_its_points_are_gone():
+    index = CentroidIndex(rebuild_shift=0.25)
+    index.build([1, 2, 3, 4], np.arange(12, dtype=float).reshape(4, 3))
+    index.remove([2])
+    assert index.tree_size == 3 and index.ids.tolist() == [1, 3, 4]
+    np.testing.assert_array_equal(index.near([3.0, 4.0, 5.0], 0.1)[0], [])
+    np.testing.assert_array_equal(index.near([6.0, 7.0, 8.0], 0.1)[0], [3])
+    index.remove([3, 99])
+    np.testing.assert_array_equal(index.near([9.0, 10.0, 11.0], 0.1)[0], [4])
+    index.remove([1, 4])
+    assert len(index) == 0 and index.near([0.0, 0.0, 0.0], 100.0)[0].size == 0
 
 
 def test_index_arrays_are_read_only_and_empty_index_finds_nothing():
@@ -192,3 +255,63 @@ def test_world_candidates_are_the_index_answer():
     ids, d = world.candidates([0.0, 0.0, 0.4], 1.0)
     assert ids.tolist() == [1] and d[0] < 0.05
     assert world.candidates([1.5, 0.0, 0.4], 10.0)[0].tolist() == [1, 2]
+
+
+def test_world_index_after_fusions_and_removals_equals_one_built_from_scratch():
+    """Fragments fused by a bridging view leave the index without a rebuild over the whole
+    map; after every frame the index holds the map's objects in map order with their current
+    centroids and answers like an index built from scratch."""
+    from test_world_reid import ABOVE, BACK, FACE, obs as chair
+    world = WorldModel(WorldConfig())
+    rng = np.random.default_rng(11)
+    probes = rng.uniform(-1, 12, (10, 3)) * [1, 0.3, 0.1]
+    fused = 0
+    for k in range(8):
+        at = np.array([1.5 * k, 0.0, 0.0], np.float32)
+        world.update([chair(FACE + at)], stamp=3.0 * k)
+        world.update([chair(BACK + at)], stamp=3.0 * k + 1)          # no shared cell: new
+        r = world.update([chair(ABOVE + at)], stamp=3.0 * k + 2)     # bridges the two
+        fused += len(r.fused)
+        if k % 3 == 2:
+            world.remove([world.ids()[0]])
+        ids = world.ids()
+        fresh = CentroidIndex(rebuild_shift=0.25)
+        fresh.build(ids, [world.get(i).centroid for i in ids])
+        np.testing.assert_array_equal(world.index.ids, fresh.ids)
+        np.testing.assert_array_equal(world.index.centroids, fresh.centroids)
+        for p in probes:
+            for radius in (0.5, 1.0, 3.0):
+                got, d = world.candidates(p, radius)
+                want, wd = fresh.near(p, radius)
+                np.testing.assert_array_equal(got, want)
+                np.testing.assert_array_equal(d, wd)
+    assert fused == 8 and world.index.tree_size < len(world)    # fused every time, no rebuild
+
+
+def test_view_cells_are_computed_once_per_observation_and_shared(monkeypatch):
+    """reidentify and matches_by_dice share one dilation of the view's cells (the same as
+    computed from scratch)."""
+    from semantic_mapping.world import reid
+    from test_world_reid import FACE, FULL, obs as chair
+    cfg = WorldConfig()
+    world = WorldModel(cfg)
+    world.update([chair(FULL)], stamp=0.0)
+    (ob,), _ = prepare_frame([chair(FACE)], cfg, set(cfg.dynamic_labels))
+    grown = occupancy.dilate_keys(ob.keys, cfg.dice_tolerance)
+    want_near = occupancy.dilate_keys(ob.keys, cfg.dice_neighbourhood)
+    calls = []
+    real = occupancy.dilate_keys
+
+    def counting(keys, radius=1):
+        calls.append(radius)
+        return real(keys, radius)
+    monkeypatch.setattr(occupancy, 'dilate_keys', counting)
+    obj = world.objects()[0]
+    oid, _ = reid.reidentify(ob, [(obj, 0.1)], cfg)
+    first = len(calls)
+    assert oid == obj.id and reid.matches_by_dice(ob, obj, cfg)
+    near, ob_grown = ob.view_cells
+    np.testing.assert_array_equal(near, want_near)
+    np.testing.assert_array_equal(ob_grown, grown)
+    # the second look grows only the object's part, not the view again
+    assert len(calls) - first == 1 and first == 3

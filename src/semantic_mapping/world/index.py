@@ -5,7 +5,11 @@
 search of re-identification (Algorithm 3, line 2: :meth:`CentroidIndex.near`) and the Query
 service (:meth:`CentroidIndex.query`) exactly as a KD-tree built on the current centroids would,
 without rebuilding the tree after every frame (Algorithm 2, line 9): the tree keeps the
-centroids it was built on and is rebuilt only when many rows are new or one moved far.
+centroids it was built on; rows added since, and rows that moved far since, are checked
+directly, removed rows are dropped from the answers, and the tree is rebuilt only when more
+than ``max_unindexed`` rows are checked directly or half the tree's points are gone. Every
+change costs O(changed rows) plus, for a removal, an O(N) numpy compaction: no frame pays
+for a rebuild over the whole map unless those limits are passed.
 
 The index is not thread-safe; :class:`~semantic_mapping.world.model.WorldModel` uses it under its
 lock.
@@ -16,12 +20,13 @@ Example::
     index.build([1, 2], [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
     index.update({2: [1.9, 0.0, 0.0]}, {3: [5.0, 0.0, 0.0]})   # 2 moved, 3 is new
     ids, dist = index.near([0.0, 0.0, 0.0], 2.0)               # ids [1, 2], dist [0.0, 1.9]
+    index.remove([1])                                          # no rebuild
 """
 
 from __future__ import annotations
 
 import math
-from typing import Iterable, Mapping, Optional, Sequence, Tuple
+from typing import Dict, Iterable, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -34,28 +39,34 @@ class CentroidIndex:
     """IDs and centroids of the map's objects, in map order, with a lazily rebuilt KD-tree.
 
     Invariants: :attr:`ids` and :attr:`centroids` always hold the current rows (row ``i`` is
-    object ``ids[i]``; new objects are appended, so the order is the map's insertion order).
-    The KD-tree holds the first :attr:`tree_size` rows as they were when it was built;
-    :meth:`near` widens its query by the largest move of a row since then (``shift``), checks
-    the rows added since then directly and filters on the current centroids, so it finds
-    exactly what a tree of the current centroids would.
+    object ``ids[i]``; new objects are appended, removed ones leave without changing the
+    order of the others, so the order is the map's). The KD-tree holds the centroids as they
+    were when it was built; each of its points names the current row it stands for (-1 once
+    that row was removed). A row is *direct* when it was added after the build or moved more
+    than ``rebuild_shift`` since: direct rows are checked directly by every query. Every
+    other row lies within ``shift`` (the largest move of such a row since the build, <=
+    ``rebuild_shift``) of its tree point, so :meth:`near`, which widens the tree's query by
+    ``shift``, adds the direct rows and filters on the current centroids, finds exactly what a
+    tree of the current centroids would.
 
     Args:
-        rebuild_shift: rebuild the tree once a row has moved more than this since the build,
+        rebuild_shift: a row that moved more than this since the build is checked directly,
             metres (> 0; the world model uses a quarter of ``search_radius``, so the widened
             queries stay cheap).
-        max_unindexed: rebuild the tree once more than this many rows were added since the
-            build.
+        max_unindexed: rebuild the tree once more than this many rows are checked directly.
     """
 
     def __init__(self, rebuild_shift: float, max_unindexed: int = MAX_UNINDEXED_ROWS):
         self.rebuild_shift = float(rebuild_shift)
         self.max_unindexed = int(max_unindexed)
         self._ids = np.zeros(0, dtype=np.int64)
-        self._rows = {}                      # ID -> row
+        self._rows: Dict[int, int] = {}          # ID -> row
         self._cent = np.zeros((0, 3))
         self._tree: Optional[cKDTree] = None
-        self._tree_n, self._shift = 0, 0.0
+        self._shift = 0.0
+        self._point_row = np.zeros(0, np.int64)  # tree point -> current row (-1: removed)
+        self._row_point = np.zeros(0, np.int64)  # row -> its tree point (-1: added since)
+        self._direct = np.zeros(0, np.int64)     # sorted rows checked directly
 
     def __len__(self) -> int:
         return int(self._ids.shape[0])
@@ -76,8 +87,15 @@ class CentroidIndex:
 
     @property
     def tree_size(self) -> int:
-        """Rows the KD-tree was built on (the rows after them are checked directly)."""
-        return self._tree_n
+        """Rows answered through the KD-tree (the others, :attr:`direct_rows`, are checked
+        directly)."""
+        return len(self._ids) - int(self._direct.size)
+
+    @property
+    def direct_rows(self) -> np.ndarray:
+        """(D,) int64 sorted rows checked directly by every query (added or moved far since
+        the tree was built); a copy."""
+        return self._direct.copy()
 
     def build(self, ids: Sequence[int], centroids: Iterable[Sequence[float]]) -> None:
         """Replace every row and build the KD-tree over them.
@@ -87,16 +105,25 @@ class CentroidIndex:
             centroids: N centroids, (3,) each (or an (N, 3) array), metres; copied as float64.
         """
         n = len(ids)
-        self._ids = np.fromiter(ids, dtype=np.int64, count=n)
-        self._rows = {int(oid): i for i, oid in enumerate(self._ids.tolist())}
-        self._cent = np.fromiter((float(x) for c in centroids for x in c),
-                                 dtype=np.float64, count=3 * n).reshape(n, 3)
+        self._ids = np.array(ids, dtype=np.int64).reshape(n)
+        self._rows = dict(zip(self._ids.tolist(), range(n)))
+        cent = centroids if isinstance(centroids, np.ndarray) else list(centroids)
+        self._cent = np.array(cent, dtype=np.float64).reshape(n, 3)
+        self._rebuild()
+
+    def _rebuild(self) -> None:
+        """The KD-tree built over the current rows; no row is direct."""
+        n = len(self._ids)
         self._tree = cKDTree(self._cent.copy()) if n else None
-        self._tree_n, self._shift = n, 0.0
+        self._point_row = np.arange(n, dtype=np.int64)
+        self._row_point = np.arange(n, dtype=np.int64)
+        self._direct = np.zeros(0, np.int64)
+        self._shift = 0.0
 
     def update(self, changed: Mapping[int, Sequence[float]],
                inserted: Mapping[int, Sequence[float]]) -> None:
-        """Move rows and append new ones (nothing removed); rebuilds the tree only when needed.
+        """Move rows and append new ones (nothing removed); rebuilds the tree only when more
+        than ``max_unindexed`` rows are checked directly.
 
         Args:
             changed: ID -> new centroid ((3,), metres) of objects already in the index.
@@ -114,26 +141,48 @@ class CentroidIndex:
                 self._rows[int(oid)] = base + k
             self._ids = np.concatenate([self._ids, np.asarray(new_ids, np.int64)])
             self._cent = np.concatenate([self._cent, np.stack([inserted[i] for i in new_ids])])
+            self._row_point = np.concatenate([self._row_point,
+                                              np.full(len(new_ids), -1, np.int64)])
+            # appended rows come after every row: the direct rows stay sorted
+            self._direct = np.concatenate([self._direct,
+                                           np.arange(base, base + len(new_ids), dtype=np.int64)])
         if rows:
             rows_a = np.asarray(rows, dtype=np.int64)
             self._cent[rows_a] = np.stack(list(changed.values()))
-            old = rows_a[rows_a < self._tree_n]
-            if old.size:
-                moved = np.linalg.norm(self._cent[old] - self._tree.data[old], axis=1)
-                self._shift = max(self._shift, float(moved.max()))
-        if self._tree is None or len(self._ids) - self._tree_n > self.max_unindexed \
-                or self._shift > self.rebuild_shift:
-            self._tree = cKDTree(self._cent.copy()) if len(self._ids) else None
-            self._tree_n, self._shift = len(self._ids), 0.0
+            pts = self._row_point[rows_a]
+            tracked = rows_a[pts >= 0]
+            if tracked.size:
+                moved = np.linalg.norm(self._cent[tracked] - self._tree.data[pts[pts >= 0]],
+                                       axis=1)
+                far = moved > self.rebuild_shift
+                if far.any():
+                    self._direct = np.union1d(self._direct, tracked[far])
+                if not far.all():
+                    self._shift = max(self._shift, float(moved[~far].max()))
+        if len(self._ids) and (self._tree is None or self._direct.size > self.max_unindexed):
+            self._rebuild()
 
     def remove(self, ids: Iterable[int]) -> None:
-        """Drop the rows of ``ids`` (unknown IDs ignored) and rebuild the tree over the rest
-        (their order is kept)."""
-        gone = {int(i) for i in ids}
-        keep = [i for i, oid in enumerate(self._ids.tolist()) if oid not in gone]
-        if len(keep) == len(self._ids):
+        """Drop the rows of ``ids`` (unknown IDs ignored); the others keep their order. The
+        tree is kept (its points of removed rows answer nothing) until half its points are
+        gone."""
+        gone = [self._rows[i] for i in {int(i) for i in ids} if i in self._rows]
+        if not gone:
             return
-        self.build(self._ids[keep].tolist(), self._cent[keep])
+        keep = np.ones(len(self._ids), bool)
+        keep[gone] = False
+        new_row = np.cumsum(keep) - 1                  # old row -> new row
+        new_row[~keep] = -1
+        self._ids, self._cent = self._ids[keep], self._cent[keep]
+        self._row_point = self._row_point[keep]
+        self._rows = dict(zip(self._ids.tolist(), range(len(self._ids))))
+        self._direct = new_row[self._direct]
+        self._direct = self._direct[self._direct >= 0]
+        live = self._point_row >= 0
+        self._point_row[live] = new_row[self._point_row[live]]
+        if self._tree is not None and \
+                2 * int(np.count_nonzero(self._point_row < 0)) > self._point_row.size:
+            self._rebuild()
 
     def near(self, centroid: Sequence[float], radius: float) -> Tuple[np.ndarray, np.ndarray]:
         """Objects with a centroid within ``radius`` of ``centroid`` (Algorithm 3, line 2).
@@ -148,15 +197,16 @@ class CentroidIndex:
         c = np.asarray(centroid, dtype=np.float64)
         if math.isinf(radius):
             return self._ids.copy(), np.linalg.norm(self._cent - c, axis=1)
-        if self._tree is None and not len(self._ids):
+        if not len(self._ids):
             return np.zeros(0, np.int64), np.zeros(0)
-        idx = np.zeros(0, np.int64)
+        idx = self._direct
         if self._tree is not None:
-            idx = np.asarray(self._tree.query_ball_point(c, radius + self._shift),
+            pts = np.asarray(self._tree.query_ball_point(c, radius + self._shift),
                              dtype=np.int64)
-        if len(self._ids) > self._tree_n:
-            idx = np.concatenate([idx, np.arange(self._tree_n, len(self._ids))])
-        idx.sort()    # map order, whatever the tree's traversal order
+            rows = self._point_row[pts]
+            idx = np.concatenate([rows[rows >= 0], idx])
+        # map order, whatever the tree's traversal order; a direct row may come twice
+        idx = np.unique(idx)
         if idx.size == 0:
             return np.zeros(0, np.int64), np.zeros(0)
         d = np.linalg.norm(self._cent[idx] - c, axis=1)

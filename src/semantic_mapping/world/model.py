@@ -170,8 +170,8 @@ class WorldModel:
             alias = self._fuse_fragments(bridges, result)
             # lines 7-8: the others become new objects
             self._insert_new(prepared, targets, alias, result)
-            # line 9: the KD-tree follows
-            self._refresh_index(changed, result)
+            # line 9: the KD-tree follows (the objects that absorbed a fragment moved too)
+            self._refresh_index(list(changed) + list(alias.values()), result)
         return result
 
     def _advance_clock(self, stamp: Optional[float],
@@ -348,13 +348,14 @@ class WorldModel:
         return obj
 
     def _refresh_index(self, changed: Iterable[int], result: UpdateResult) -> None:
-        """Algorithm 2, line 9: the centroid index follows the frame's changes (moved
-        ``changed`` objects, ``result.inserted`` appended); rebuilt after a fusion removed
-        objects."""
+        """Algorithm 2, line 9: the centroid index follows the frame's changes (the objects
+        fused away removed, the moved ``changed`` ones still in the map moved,
+        ``result.inserted`` appended)."""
         inserted = result.inserted
         if result.fused:
-            self._rebuild_index()
-        elif changed or inserted:
+            self._index.remove(result.fused)
+        changed = [oid for oid in dict.fromkeys(changed) if oid in self._objects]
+        if changed or inserted:
             if len(self._index) + len(inserted) != len(self._objects):
                 self._rebuild_index()       # out of step (cannot happen): start again
                 return
