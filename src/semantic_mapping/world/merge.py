@@ -22,7 +22,8 @@ import dataclasses
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.spatial import ConvexHull, cKDTree
+import open3d as o3d
+from scipy.spatial import cKDTree
 
 from semantic_mapping import occupancy
 from semantic_mapping.cloud import CloudFilterConfig, clean_cloud, oriented_box, voxel_downsample
@@ -167,7 +168,24 @@ def grown_box(box: OrientedBox, hull: Optional[np.ndarray], points: np.ndarray,
     base = hull if hull is not None else points
     cand = np.concatenate([base, added]).astype(np.float64)
     try:
-        new_hull = cand[ConvexHull(cand).vertices].astype(np.float32)
+        new_hull = cand[hull_vertices(cand)].astype(np.float32)
         return oriented_box(new_hull), new_hull
     except (RuntimeError, ValueError):   # qhull: degenerate (e.g. coplanar) cloud
         return oriented_box(np.concatenate([points, added])), None
+
+
+def hull_vertices(points: np.ndarray) -> np.ndarray:
+    """(H,) int64 ascending indices of the convex-hull vertices of (N, 3) float64 ``points``:
+    what ``scipy.spatial.ConvexHull(points).vertices`` gives (both run qhull with its
+    triangulated output, ``Qt``), through Open3D, which needs no temporary file per call.
+
+    Raises:
+        RuntimeError: qhull cannot build a hull (fewer than 4 points, or all coplanar).
+    """
+    _, idx = _o3d_cloud(points).compute_convex_hull(joggle_inputs=False)
+    return np.unique(np.asarray(idx, dtype=np.int64))
+
+
+def _o3d_cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
+    """An Open3D point cloud of (N, 3) float64 ``points``."""
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))

@@ -28,10 +28,9 @@ import dataclasses
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.spatial import ConvexHull
-
 from semantic_mapping.cloud import oriented_box
 from semantic_mapping.types import OrientedBox
+from semantic_mapping.world.merge import hull_vertices
 
 #: Slack on the limit, metres (rounding of box fitting; not a tolerance on the prior).
 EPS = 1e-6
@@ -146,7 +145,7 @@ def fitted_box(points: np.ndarray, frame: OrientedBox,
     pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
     hull = None
     try:
-        hull = pts[ConvexHull(pts.astype(np.float64)).vertices]
+        hull = pts[hull_vertices(pts.astype(np.float64))]
     except (RuntimeError, ValueError):   # qhull: too few or degenerate (e.g. coplanar) points
         pass
     box = oriented_box(hull if hull is not None else pts)
