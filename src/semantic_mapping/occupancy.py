@@ -101,14 +101,6 @@ def _dilate_slow(k: np.ndarray, radius: int) -> np.ndarray:
     return np.unique(pack_indices(idx))
 
 
-def _sorted_unique(a: np.ndarray) -> np.ndarray:
-    """Sorted unique values of ``a``, a concatenation of sorted runs (timsort merges them)."""
-    a = np.sort(a, kind='stable')
-    if a.size > 1:
-        a = a[np.concatenate(([True], a[1:] != a[:-1]))]
-    return a
-
-
 def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
     """Sorted unique keys of every cell within ``radius`` cells (Chebyshev) of ``keys``.
 
@@ -120,15 +112,21 @@ def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
     if k.size == 0 or radius <= 0:
         return np.unique(k)
     radius = int(radius)
+    out = k if k.size < 2 or bool((k[1:] > k[:-1]).all()) else np.unique(k)
     lo, hi = radius + 1, _MASK - radius           # field values whose neighbours all pack
-    for shift in (2 * _BITS, _BITS, 0):
-        f = (k >> shift) & _MASK
-        if f.min() < lo or f.max() > hi:
-            return _dilate_slow(k, radius)
-    out = np.unique(k)
+    # the x field is the top one: sorted keys have their smallest and largest x at the ends
+    y, z = (out >> _BITS) & _MASK, out & _MASK
+    if (int(out[0]) >> (2 * _BITS)) < lo or (int(out[-1]) >> (2 * _BITS)) > hi \
+            or int(y.min()) < lo or int(y.max()) > hi or int(z.min()) < lo or int(z.max()) > hi:
+        return _dilate_slow(out, radius)
     for shift in (0, _BITS, 2 * _BITS):
-        steps = np.arange(-radius, radius + 1, dtype=np.int64) << shift
-        out = _sorted_unique((out[None, :] + steps[:, None]).reshape(-1))
+        # 2r+1 sorted runs: the stable sort (timsort) merges them; then the repeats go
+        a = np.concatenate([out + (d << shift) for d in range(-radius, radius + 1)])
+        a.sort(kind='stable')
+        first = np.empty(a.size, bool)
+        first[0] = True
+        np.not_equal(a[1:], a[:-1], out=first[1:])
+        out = a[first]
     return out
 
 

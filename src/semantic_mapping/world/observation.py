@@ -50,6 +50,8 @@ class Observation:
             (what :func:`semantic_mapping.occupancy.voxel_keys` gives).
         stamp: its time, seconds (the frame's stamp when one was given, else the record's).
         dynamic: its label is one of ``dynamic_labels``.
+        view_cells: its cells grown for the Dice of re-identification, computed once when
+            first needed (:func:`semantic_mapping.world.reid.view_cells`; None until then).
     """
 
     record: ObjectRecord
@@ -59,6 +61,8 @@ class Observation:
     keys: np.ndarray
     stamp: float
     dynamic: bool
+    view_cells: Optional[Tuple[Optional[np.ndarray], Optional[np.ndarray]]] = \
+        dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def label(self) -> str:

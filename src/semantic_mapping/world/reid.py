@@ -162,7 +162,7 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
     if not candidates:
         return None, []
     thr = cfg.dice_threshold
-    near, ob_grown = _view_cells(ob, cfg)
+    near, ob_grown = view_cells(ob, cfg)
     grown: Optional[np.ndarray] = None
     best, best_key, best_label = None, None, ''
     tracked, tracked_d, tracked_label = None, math.inf, ''
@@ -206,20 +206,25 @@ def reidentify(ob: Observation, candidates: Sequence[Candidate],
     return best, [oid for oid in same if oid != best]
 
 
-def _view_cells(ob: Observation, cfg: WorldConfig
-                ) -> Tuple[Optional[np.ndarray], Optional[np.ndarray]]:
+def view_cells(ob: Observation, cfg: WorldConfig
+               ) -> Tuple[Optional[np.ndarray], Optional[np.ndarray]]:
     """(``near``, ``ob_grown``) of :func:`overlap` for the observation under ``cfg``: its cells
     dilated by ``dice_neighbourhood`` (None with ``dice_mode: global``) and by
     ``dice_tolerance`` (None unless ``symmetric_dice`` with ``dice_mode: local``), sorted
-    unique keys."""
-    if cfg.dice_mode != 'local':
-        return None, None
-    nbhd, tol = cfg.dice_neighbourhood, cfg.dice_tolerance
-    ob_grown = occupancy.dilate_keys(ob.keys, tol) if cfg.symmetric_dice else None
-    # Chebyshev dilations compose: the neighbourhood grows on from the tolerance's
-    near = occupancy.dilate_keys(ob_grown, nbhd - tol) \
-        if ob_grown is not None and nbhd >= tol else occupancy.dilate_keys(ob.keys, nbhd)
-    return near, ob_grown
+    unique keys. Computed once per observation (kept in :attr:`Observation.view_cells`; an
+    observation is prepared for one world, so for one ``cfg``): :func:`reidentify` and
+    :func:`matches_by_dice` share them."""
+    if ob.view_cells is None:
+        if cfg.dice_mode != 'local':
+            ob.view_cells = (None, None)
+        else:
+            nbhd, tol = cfg.dice_neighbourhood, cfg.dice_tolerance
+            ob_grown = occupancy.dilate_keys(ob.keys, tol) if cfg.symmetric_dice else None
+            # Chebyshev dilations compose: the neighbourhood grows on from the tolerance's
+            near = occupancy.dilate_keys(ob_grown, nbhd - tol) \
+                if ob_grown is not None and nbhd >= tol else occupancy.dilate_keys(ob.keys, nbhd)
+            ob.view_cells = (near, ob_grown)
+    return ob.view_cells
 
 
 def matches_by_dice(ob: Observation, obj: MappedObject, cfg: WorldConfig) -> bool:
@@ -230,7 +235,7 @@ def matches_by_dice(ob: Observation, obj: MappedObject, cfg: WorldConfig) -> boo
         return False
     if cfg.max_size_ratio > 0 and ob.keys.size > cfg.max_size_ratio * obj.keys.size:
         return False
-    near, ob_grown = _view_cells(ob, cfg)
+    near, ob_grown = view_cells(ob, cfg)
     return overlap(ob, obj, near, cfg.dice_tolerance, ob_grown) > cfg.dice_threshold
 
 
