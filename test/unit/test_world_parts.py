@@ -315,3 +315,34 @@ def test_view_cells_are_computed_once_per_observation_and_shared(monkeypatch):
     np.testing.assert_array_equal(ob_grown, grown)
     # the second look grows only the object's part, not the view again
     assert len(calls) - first == 1 and first == 3
+
+
+def test_symmetric_local_dice_counts_shared_cells_from_both_sides_like_brute_force():
+    """reid.overlap (symmetric): (view cells within the tolerance of the object's part near
+    the view + part cells within the tolerance of the view) / (view + part cells), checked
+    against a brute-force count over cell indices."""
+    from types import SimpleNamespace
+
+    from semantic_mapping.world import reid
+    rng = np.random.default_rng(5)
+    for trial in range(20):
+        view_idx = np.unique(rng.integers(0, 12, (60, 3)), axis=0)
+        obj_idx = np.unique(rng.integers(3, 16, (90, 3)), axis=0)
+        view = SimpleNamespace(keys=np.sort(occupancy.pack_indices(view_idx)))
+        obj = SimpleNamespace(keys=np.sort(occupancy.pack_indices(obj_idx)))
+        tol, nbhd = int(trial % 2) + 1, 2 + int(trial % 2)
+        near = occupancy.dilate_keys(view.keys, nbhd)
+        grown = occupancy.dilate_keys(view.keys, tol)
+        got = reid.overlap(view, obj, near, tol, grown)
+
+        def cheb(a, b):
+            return np.abs(a[:, None, :] - b[None, :, :]).max(axis=2)
+        vi, oi = occupancy.unpack_keys(view.keys), occupancy.unpack_keys(obj.keys)
+        part = oi[cheb(oi, vi).min(axis=1) <= nbhd]
+        if part.shape[0] == 0:
+            assert got == 0.0
+            continue
+        d = cheb(vi, part)
+        want = (np.count_nonzero(d.min(axis=1) <= tol) + np.count_nonzero(d.min(axis=0) <= tol)) \
+            / float(vi.shape[0] + part.shape[0])
+        assert got == want

@@ -78,12 +78,16 @@ def overlap(ob: Observation, obj: MappedObject, near: Optional[np.ndarray],
     part = obj.keys[occupancy.contains(near, obj.keys)]
     if part.size == 0:
         return 0.0
-    grown = occupancy.dilate_keys(part, tolerance) if tolerance > 0 else part
-    shared = int(np.count_nonzero(occupancy.contains(grown, ob.keys)))
     if ob_grown is None:
+        grown = occupancy.dilate_keys(part, tolerance) if tolerance > 0 else part
+        shared = int(np.count_nonzero(occupancy.contains(grown, ob.keys)))
         return min(1.0, 2.0 * shared / (ob.keys.size + part.size))
-    shared_part = int(np.count_nonzero(occupancy.contains(ob_grown, part)))
-    return (shared + shared_part) / float(ob.keys.size + part.size)
+    # a part cell within the tolerance of a view cell lies in ob_grown, so the view cells
+    # near the part are those near the part's cells in ob_grown (a smaller set to grow)
+    touching = part[occupancy.contains(ob_grown, part)]
+    grown = occupancy.dilate_keys(touching, tolerance) if tolerance > 0 else touching
+    shared = int(np.count_nonzero(occupancy.contains(grown, ob.keys)))
+    return (shared + touching.size) / float(ob.keys.size + part.size)
 
 
 #: A same-label object with at least this share of its cells inside a view (grown by
