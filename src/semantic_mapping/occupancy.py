@@ -14,7 +14,7 @@ non-finite points, are dropped.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Sequence, Tuple
 
 import numpy as np
 import scipy.sparse
@@ -55,6 +55,24 @@ def pack_indices(idx: np.ndarray) -> np.ndarray:
     """(M, 3) int64 cell indices (each in [-2**20, 2**20)) -> (M,) int64 keys."""
     u = np.asarray(idx, dtype=np.int64).reshape(-1, 3) + _OFFSET
     return (u[:, 0] << (2 * _BITS)) | (u[:, 1] << _BITS) | u[:, 2]
+
+
+def shifted_keys(idx: np.ndarray, offset: Sequence[int]) -> Tuple[np.ndarray, np.ndarray]:
+    """The keys of the cells ``idx + offset``.
+
+    Args:
+        idx: (M, 3) int64 cell indices (e.g. from :func:`unpack_keys`).
+        offset: (3,) int cell offset.
+
+    Returns:
+        (keys, ok): (M,) int64 keys, -1 where the shifted cell lies outside the packable range
+        (``ok`` False there; valid keys are >= 0), and that (M,) bool mask.
+    """
+    nb = np.asarray(idx, dtype=np.int64).reshape(-1, 3) + np.asarray(offset, dtype=np.int64)
+    ok = np.all(np.abs(nb) < _OFFSET, axis=1)
+    keys = np.full(nb.shape[0], -1, dtype=np.int64)
+    keys[ok] = pack_indices(nb[ok])
+    return keys, ok
 
 
 def unpack_keys(keys: np.ndarray) -> np.ndarray:

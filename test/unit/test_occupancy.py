@@ -134,3 +134,12 @@ def test_dilate_keys_is_the_cube_neighbourhood_also_at_the_range_edge(radius):
         assert d.dtype == np.int64 and np.all(np.diff(d) > 0)
         got = sorted(tuple(r) for r in occ.unpack_keys(d).tolist())
         assert got == _dilate_brute(keys, radius)
+
+
+def test_shifted_keys_pack_the_neighbours_and_mark_those_beyond_the_range():
+    edge = (1 << 20) - 1                       # the largest packable index
+    idx = np.array([[0, 0, 0], [5, -3, 2], [edge, 0, 0], [0, -edge, 7]], np.int64)
+    keys, ok = occ.shifted_keys(idx, (1, -1, 0))
+    assert ok.tolist() == [True, True, False, False]
+    assert keys[2] == -1 and keys[3] == -1
+    np.testing.assert_array_equal(occ.unpack_keys(keys[ok]), idx[ok] + [1, -1, 0])

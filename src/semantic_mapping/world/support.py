@@ -28,8 +28,6 @@ _HALF_26 = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in 
 #: Cells of the dense grid over an object's cells up to which the grid is used (scipy.ndimage,
 #: fast); objects spread wider take the sparse path (same result, memory O(cells)).
 DENSE_CELLS = 2_000_000
-#: Cell indices pack into keys within (-_PACKABLE, _PACKABLE) (:mod:`semantic_mapping.occupancy`).
-_PACKABLE = 1 << 20
 
 
 def _dense(idx: np.ndarray) -> Optional[Tuple[Tuple[np.ndarray, ...], Tuple[int, ...]]]:
@@ -94,12 +92,10 @@ def components(keys: np.ndarray) -> np.ndarray:
         return lab[sub].astype(np.int64) - 1
     rows, cols = [], []
     for off in _HALF_26:
-        nb = idx + off
-        ok = np.all(np.abs(nb) < _PACKABLE, axis=1)     # neighbours that pack
-        k = occupancy.pack_indices(nb[ok])
+        k, _ = occupancy.shifted_keys(idx, off)        # -1 (never a key) where none packs
         pos = np.minimum(np.searchsorted(keys, k), n - 1)
         hit = keys[pos] == k
-        rows.append(np.flatnonzero(ok)[hit])
+        rows.append(np.flatnonzero(hit))
         cols.append(pos[hit])
     r, c = np.concatenate(rows), np.concatenate(cols)
     graph = scipy.sparse.coo_matrix((np.ones(r.size, np.int8), (r, c)), shape=(n, n))
@@ -136,10 +132,7 @@ def weak_cells(keys: np.ndarray, counts: np.ndarray, ratio: float) -> np.ndarray
     best = counts.copy()
     r = np.arange(-1, 2)
     for off in np.stack(np.meshgrid(r, r, r, indexing='ij'), axis=-1).reshape(-1, 3):
-        nb = idx + off
-        ok = np.all(np.abs(nb) < _PACKABLE, axis=1)     # neighbours that pack
-        k = np.full(keys.size, -1, np.int64)
-        k[ok] = occupancy.pack_indices(nb[ok])
+        k, ok = occupancy.shifted_keys(idx, off)
         pos = np.minimum(np.searchsorted(keys, k), keys.size - 1)
         best = np.maximum(best, np.where((keys[pos] == k) & ok, counts[pos], 0))
     return keys[counts < ratio * best]
