@@ -303,8 +303,10 @@ def bench_reads(records, worlds, rng):
 #: the costs compared by :func:`growth_records`: (what, the record name with %d for the count)
 GROWTH_COSTS = (
     ('update per object, insert', 'update per object, insert, %d stored (CPU time)'),
-    ('update per object, merge same side', 'update per object, merge same side, %d stored (CPU time)'),
-    ('update per object, merge new side', 'update per object, merge new side, %d stored (CPU time)'),
+    ('update per object, merge same side',
+     'update per object, merge same side, %d stored (CPU time)'),
+    ('update per object, merge new side',
+     'update per object, merge new side, %d stored (CPU time)'),
     ('query radius 2 m, core', 'query radius 2 m, core, %d stored (CPU time)'),
     ('get_all per object, core', 'get_all per object, core, %d stored (CPU time)'),
     ('get_all, core (the whole map)', 'get_all, core, %d stored (CPU time)'),
