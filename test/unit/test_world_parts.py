@@ -346,3 +346,17 @@ def test_symmetric_local_dice_counts_shared_cells_from_both_sides_like_brute_for
         want = (np.count_nonzero(d.min(axis=1) <= tol) + np.count_nonzero(d.min(axis=0) <= tol)) \
             / float(vi.shape[0] + part.shape[0])
         assert got == want
+
+
+def test_hull_vertices_are_scipys_convex_hull_vertices():
+    """merge.hull_vertices (Open3D's qhull) gives the vertices scipy's ConvexHull gives, in
+    the same (ascending) order, on scans of boxes and on random clouds; a flat cloud raises."""
+    from scipy.spatial import ConvexHull
+    rng = np.random.default_rng(2)
+    clouds = [box_surface([0.3 * k, 0.0, 0.4], seed=k).astype(np.float64) for k in range(5)]
+    clouds += [rng.normal(size=(n, 3)) for n in (4, 30, 500)]
+    for pts in clouds:
+        np.testing.assert_array_equal(merge.hull_vertices(pts), ConvexHull(pts).vertices)
+    flat = np.column_stack([rng.uniform(size=(40, 2)), np.zeros(40)])
+    with pytest.raises(RuntimeError):
+        merge.hull_vertices(flat)
