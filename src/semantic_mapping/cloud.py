@@ -91,9 +91,8 @@ def as_points(points: np.ndarray) -> np.ndarray:
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError('points must have shape (N, 3), got %s' % (pts.shape,))
     pts = np.ascontiguousarray(pts, dtype=np.float32)
-    finite = np.isfinite(pts).all(axis=1)
-    if not finite.all():
-        pts = pts[finite]
+    if not np.isfinite(pts).all():                  # the row test only when a row fails
+        pts = pts[np.isfinite(pts).all(axis=1)]
     return pts
 
 
@@ -144,8 +143,10 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 def _knn(pts: np.ndarray, k: int) -> Tuple[cKDTree, np.ndarray, np.ndarray]:
     """(tree, distances (N, k), indices (N, k)) of the k nearest points of each (N, 3) point,
     the point itself included (distance 0), nearest first; 1 <= k <= N. Float64 like Open3D's
-    own search; single-threaded."""
-    tree = cKDTree(np.asarray(pts, dtype=np.float64))
+    own search; single-threaded. The tree splits at the sliding midpoint, not the median
+    (``balanced_tree=False``): built faster, and the search is exact either way (the same
+    distances; indices may differ only among equally distant points)."""
+    tree = cKDTree(np.asarray(pts, dtype=np.float64), balanced_tree=False)
     d, i = tree.query(tree.data, k=k)
     if k == 1:
         d, i = d[:, None], i[:, None]
@@ -169,8 +170,7 @@ def _ror_mask(tree: cKDTree, dist: np.ndarray, index: np.ndarray, keep: np.ndarr
     """Points of ``keep`` with more than ``nb_points`` points of ``keep`` (themselves included)
     within ``radius``, from the k-nearest lists; a point whose whole list lies within the
     radius and that is not already decided gets an exact ball query."""
-    near = (dist <= radius) & keep[index]
-    count = near.sum(axis=1)
+    count = np.count_nonzero((dist <= radius) & keep[index], axis=1)
     out = keep & (count > nb_points)
     unsure = np.flatnonzero(keep & ~out & (dist[:, -1] <= radius))
     if unsure.size:

@@ -19,6 +19,7 @@ it. Two rules take it out, each a pure function returning a keep mask (point ord
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, Optional, Sequence, Tuple
 
 import numpy as np
@@ -45,6 +46,52 @@ MIN_LAYER_POINTS = 40
 #: A bottom slab spreading (standard deviation along its wider horizontal axis) at least this
 #: many times as wide as everything above it reaches beyond the footprint of what stands on it.
 FOOTPRINT_RATIO = 2.0
+
+
+def _vector_key(v: Sequence[float]) -> Tuple[float, ...]:
+    """A direction as a hashable tuple of its (3,) float64 values (the key of the cached frames
+    below: the up direction is one per map, the view one per image)."""
+    return tuple(np.asarray(v, dtype=np.float64).reshape(3).tolist())
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@functools.lru_cache(maxsize=16)
+def _up_frame(up: Tuple[float, float, float]
+              ) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """(u, u in float32, e1, e2) of a direction ``up``, read-only, float64 but the second: the
+    unit up vector and two horizontal unit axes perpendicular to it and to each other; None
+    when ``up`` has no length. Cached: computing them (``np.cross``) cost more than many a
+    small observation's support cut."""
+    u = np.asarray(up, dtype=np.float64)
+    norm = float(np.linalg.norm(u))
+    if not norm > 0.0:
+        return None
+    u = u / norm
+    e1 = np.cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0))
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    return _frozen(u), _frozen(u.astype(np.float32)), _frozen(e1), _frozen(e2)
+
+
+@functools.lru_cache(maxsize=64)
+def _footprint_axes(up: Tuple[float, float, float], view: Tuple[float, float, float]
+                    ) -> Tuple[np.ndarray, np.ndarray]:
+    """The (3, 3) axes of :func:`under_footprint` (columns: up, the view's horizontal
+    direction, across it), float64 and float32, read-only; cached per (up, view) pair (the
+    objects of one image share the view)."""
+    u = np.asarray(up, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    f = np.asarray(view, dtype=np.float64)
+    f = f - float(f @ u) * u
+    if float(np.linalg.norm(f)) < 0.1:                # looking down: any horizontal axes
+        f = np.cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0))
+    f = f / np.linalg.norm(f)
+    axes = np.stack([u, f, np.cross(u, f)], axis=1)
+    return _frozen(axes), _frozen(axes.astype(np.float32))
 
 
 def background_cut(z: np.ndarray, gap: float, min_share: float) -> np.ndarray:
@@ -86,16 +133,19 @@ def background_cut(z: np.ndarray, gap: float, min_share: float) -> np.ndarray:
         return keep
     # a layer ends where at least 4 empty bins (the gap) follow its last occupied bin
     breaks = np.flatnonzero(np.diff(occupied) > 4)
-    first = np.concatenate(([0], breaks + 1))
-    last = np.concatenate((breaks, [occupied.size - 1]))
-    cum = np.concatenate(([0], np.cumsum(counts)))
-    share = (cum[occupied[last] + 1] - cum[occupied[first]]) / float(n)
-    big = np.flatnonzero(share >= float(min_share))
-    layer = int(big[0]) if big.size else int(np.argmax(share))
-    end = int(occupied[last[layer]])                  # the object layer's last occupied bin
     cut = []
-    if layer + 1 < first.size:                         # a layer behind: from half a gap on
-        cut.append(end + 3)
+    if breaks.size == 0:                               # one layer: the object's
+        end = int(occupied[-1])
+    else:
+        first = np.concatenate(([0], breaks + 1))
+        last = np.concatenate((breaks, [occupied.size - 1]))
+        cum = np.concatenate(([0], np.cumsum(counts)))
+        share = (cum[occupied[last] + 1] - cum[occupied[first]]) / float(n)
+        big = np.flatnonzero(share >= float(min_share))
+        layer = int(big[0]) if big.size else int(np.argmax(share))
+        end = int(occupied[last[layer]])              # the object layer's last occupied bin
+        if layer + 1 < first.size:                     # a layer behind: from half a gap on
+            cut.append(end + 3)
     empty = counts[end + 1:] == 0
     if empty.size >= 4:                                # isolated pixels beyond an empty gap
         run = empty[:-3] & empty[1:-2] & empty[2:-1] & empty[3:]
@@ -133,22 +183,17 @@ def under_footprint(points: np.ndarray, kept: np.ndarray, up: Sequence[float],
     out = np.zeros(kept.shape[0], dtype=bool)
     if kept.all() or not kept.any():
         return out
-    u = np.asarray(up, dtype=np.float64).reshape(3)
-    u = u / np.linalg.norm(u)
-    f = np.asarray(view, dtype=np.float64).reshape(3)
-    f = f - float(f @ u) * u
-    if float(np.linalg.norm(f)) < 0.1:                # looking down: any horizontal axes
-        f = np.cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0))
-    f = f / np.linalg.norm(f)
-    axes = np.stack([u, f, np.cross(u, f)], axis=1)
-    c = pts @ axes.astype(pts.dtype) if pts.dtype == np.float32 else pts @ axes
-    ck = c[kept]
-    lo, hi = ck.min(axis=0) - margin, ck.max(axis=0) + margin
-    hi[0] = ck[:, 0].max()                            # not above the top
-    lo[0] = -np.inf
+    axes64, axes32 = _footprint_axes(_vector_key(up), _vector_key(view))
+    c = (pts @ axes32 if pts.dtype == np.float32 else pts @ axes64).T    # (3, N) view
+    # per axis: a (N, 3) array reduces slowly along its first axis
+    ck = [c[j][kept] for j in range(3)]
+    lo = np.array([x.min() for x in ck], dtype=c.dtype) - margin
+    hi = np.array([x.max() for x in ck], dtype=c.dtype) + margin
     cut = np.flatnonzero(~kept)
-    cc = c[cut]
-    out[cut] = np.all((cc >= lo) & (cc <= hi), axis=1)
+    cc = [c[j][cut] for j in range(3)]
+    # not above the top (no margin up), any depth below it
+    out[cut] = (cc[0] <= ck[0].max()) & (cc[1] >= lo[1]) & (cc[1] <= hi[1]) \
+        & (cc[2] >= lo[2]) & (cc[2] <= hi[2])
     return out
 
 
@@ -271,12 +316,11 @@ def support_cut(points: np.ndarray, weights: Optional[np.ndarray], up: Sequence[
     pts = np.asarray(points)
     n = pts.shape[0] if pts.ndim == 2 else 0
     keep = np.ones(n, dtype=bool)
-    u = np.asarray(up, dtype=np.float64).reshape(3)
-    norm = float(np.linalg.norm(u))
-    if n < 3 or not thickness > 0.0 or not norm > 0.0:
+    frame = _up_frame(_vector_key(up))
+    if n < 3 or not thickness > 0.0 or frame is None:
         return keep
-    u = u / norm
-    h = pts @ u.astype(pts.dtype) if pts.dtype == np.float32 else pts.astype(np.float64) @ u
+    u, u32, e1, e2 = frame
+    h = pts @ u32 if pts.dtype == np.float32 else pts.astype(np.float64) @ u
     t = float(thickness)
     idx = np.floor((h - h.min()) / np.float32(0.5 * t)).astype(np.int64)
     w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
@@ -303,17 +347,18 @@ def support_cut(points: np.ndarray, weights: Optional[np.ndarray], up: Sequence[
     if not (peak.any() or bottom.any()):
         return keep
     # horizontal spreads, from the weighted moments of the points in the slabs that need them
-    e1 = np.cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0))
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(u, e1)
-    slabs = np.flatnonzero(peak | bottom)
-    bins = np.zeros(nb + 4, dtype=bool)
-    for d in range(4):
-        bins[slabs + d] = True
-    sel = np.flatnonzero(bins[idx]) if not bottom.any() else np.arange(n)
-    ps = pts[sel].astype(np.float64)
-    a, b, ws, at = ps @ e1, ps @ e2, w[sel], idx[sel]
-    moments = [prefix(v, at) for v in (ws, ws * a, ws * b, ws * a * a, ws * b * b, ws * a * b)]
+    if bottom.any():
+        ps, ws, at = np.ascontiguousarray(pts, dtype=np.float64), w, idx
+    else:
+        slabs = np.flatnonzero(peak)
+        bins = np.zeros(nb + 4, dtype=bool)
+        for d in range(4):
+            bins[slabs + d] = True
+        sel = np.flatnonzero(bins[idx])
+        ps, ws, at = pts[sel].astype(np.float64), w[sel], idx[sel]
+    a, b = ps @ e1, ps @ e2
+    wa, wb = ws * a, ws * b
+    moments = [prefix(v, at) for v in (ws, wa, wb, wa * a, wb * b, wa * b)]
     narrow, wide = _spreads(*[c[end] - c[k] for c in moments])
     with np.errstate(invalid='ignore'):
         flat = narrow >= t * t
