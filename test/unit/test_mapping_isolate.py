@@ -16,7 +16,7 @@ from semantic_mapping.config import ConfigError, config_from_dict
 from semantic_mapping.geometry import CameraIntrinsics, make_transform
 from semantic_mapping.mapping import MappingConfig, map_frame, map_instance
 from semantic_mapping.mapping.isolate import (SURROUNDINGS_SHARE, background_cut,
-                                              continues_around, support_cut)
+                                              continues_around, support_cut, under_footprint)
 from semantic_mapping.mapping.pipeline import surroundings
 from semantic_mapping.mapping.masks import DUPLICATE_OVERLAP, exclusive_masks
 from semantic_mapping.types import DetectionFrame, Instance
@@ -358,6 +358,57 @@ def test_background_cut_edge_cases():
     assert background_cut(np.full(50, 2.0), 0.2, 0.25).all()
     few = np.array([1.0, 1.1, 2.5, 2.6])                 # every bin sparse: no layer
     assert background_cut(few, 0.2, 0.25).all()
+
+
+# ------------------------------------------------------------------------------- footprint
+
+def footprint_reference(points, kept, up, view, margin):
+    """under_footprint spelled out: the extent of the kept points along up (top only), along
+    the view's horizontal direction and across it, tested point by point."""
+    u = np.asarray(up, float) / np.linalg.norm(up)
+    f = np.asarray(view, float) - np.dot(view, u) * u
+    if np.linalg.norm(f) < 0.1:
+        f = np.cross(u, (1.0, 0.0, 0.0) if abs(u[0]) < 0.9 else (0.0, 1.0, 0.0))
+    f /= np.linalg.norm(f)
+    axes = np.stack([u, f, np.cross(u, f)], axis=1)
+    c = points.astype(np.float64) @ axes
+    top = c[kept, 0].max()
+    lo, hi = c[kept, 1:].min(axis=0) - margin, c[kept, 1:].max(axis=0) + margin
+    out = np.zeros(len(points), bool)
+    for j in np.flatnonzero(~kept):
+        out[j] = c[j, 0] <= top and bool(np.all((c[j, 1:] >= lo) & (c[j, 1:] <= hi)))
+    return out
+
+
+def test_under_footprint_takes_the_legs_under_the_top_not_what_lies_beyond():
+    top = grid(1.0, 1.6, -0.4, 0.4, 0.75)
+    rear_legs = np.r_[wall(1.55, -0.4, -0.35, 0.0, 0.7), wall(1.55, 0.35, 0.4, 0.0, 0.7)]
+    wall_behind = wall(2.5, -1.0, 1.0, 0.0, 1.5)
+    above = np.array([[1.3, 0.0, 0.9]])
+    pts = np.r_[top, rear_legs, wall_behind, above].astype(np.float32)
+    kept = np.r_[np.ones(len(top), bool), np.zeros(len(pts) - len(top), bool)]
+    view = (0.9, 0.0, -0.44)                             # looking along +x, pitched down
+    out = under_footprint(pts, kept, UP, view, 0.05)
+    n0, n1 = len(top), len(top) + len(rear_legs)
+    assert not out[:n0].any()                            # only points not kept
+    assert out[n0:n1].all() and not out[n1:].any()
+    # the same for any spelling of the directions, before and after other views
+    for up, v in (([0, 0, 2], list(view)), (np.array(UP), np.array(view) * 3.0)):
+        under_footprint(pts, kept, UP, (0.0, 1.0, -0.1), 0.05)
+        np.testing.assert_array_equal(under_footprint(pts, kept, up, v, 0.05), out)
+    assert not under_footprint(pts, np.ones(len(pts), bool), UP, view).any()
+    assert not under_footprint(pts, np.zeros(len(pts), bool), UP, view).any()
+
+
+@pytest.mark.parametrize('view', [(1.0, 0.2, -0.3), (0.0, -1.0, 0.0), (0.02, 0.01, -1.0),
+                                  (-0.5, 0.5, 0.5)])
+def test_under_footprint_equals_the_rule_point_by_point(view):
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-1.0, 1.0, (600, 3)).astype(np.float32)
+    kept = (np.abs(pts[:, 0]) < 0.4) & (np.abs(pts[:, 1]) < 0.5) & (pts[:, 2] > 0.0)
+    for up in (UP, (0.0, 1.0, 0.0), (0.3, -0.2, 0.9)):
+        np.testing.assert_array_equal(under_footprint(pts, kept, up, view, 0.1),
+                                      footprint_reference(pts, kept, up, view, 0.1))
 
 
 # --------------------------------------------------------------------------------- support

@@ -333,7 +333,9 @@ def support_cut(points: np.ndarray, weights: Optional[np.ndarray], up: Sequence[
 
     def prefix(values: Optional[np.ndarray], at: np.ndarray = idx) -> np.ndarray:
         """Prefix sums over the bins of ``values`` (counts when None) of the points ``at``."""
-        return np.concatenate(([0.0], np.cumsum(np.bincount(at, weights=values, minlength=nb))))
+        out = np.zeros(nb + 1)
+        np.cumsum(np.bincount(at, weights=values, minlength=nb), out=out[1:])
+        return out
 
     cum_w, cum_n = prefix(w), prefix(None)
     mass, count = cum_w[end] - cum_w[k], cum_n[end] - cum_n[k]         # slab = bins k .. k+3

@@ -114,8 +114,8 @@ def project_masked(depth: np.ndarray, mask: np.ndarray, intr: CameraIntrinsics,
     """
     d = np.asarray(depth)
     m = np.asarray(mask, dtype=bool)
-    if stride > 1:
-        d, m = d[::stride, ::stride], m[::stride, ::stride]
+    if stride > 1:   # a contiguous mask: np.nonzero walks a strided view slowly
+        d, m = d[::stride, ::stride], np.ascontiguousarray(m[::stride, ::stride])
     rows, cols = np.nonzero(m)
     raw = d[rows, cols]
     if raw.dtype == np.uint16:
