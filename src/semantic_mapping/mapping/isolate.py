@@ -187,13 +187,13 @@ def under_footprint(points: np.ndarray, kept: np.ndarray, up: Sequence[float],
     c = (pts @ axes32 if pts.dtype == np.float32 else pts @ axes64).T    # (3, N) view
     # per axis: a (N, 3) array reduces slowly along its first axis
     ck = [c[j][kept] for j in range(3)]
-    lo = np.array([x.min() for x in ck], dtype=c.dtype) - margin
-    hi = np.array([x.max() for x in ck], dtype=c.dtype) + margin
+    lo = np.array([x.min() for x in ck[1:]], dtype=c.dtype) - margin
+    hi = np.array([x.max() for x in ck[1:]], dtype=c.dtype) + margin
     cut = np.flatnonzero(~kept)
     cc = [c[j][cut] for j in range(3)]
     # not above the top (no margin up), any depth below it
-    out[cut] = (cc[0] <= ck[0].max()) & (cc[1] >= lo[1]) & (cc[1] <= hi[1]) \
-        & (cc[2] >= lo[2]) & (cc[2] <= hi[2])
+    out[cut] = (cc[0] <= ck[0].max()) & (cc[1] >= lo[0]) & (cc[1] <= hi[0]) \
+        & (cc[2] >= lo[1]) & (cc[2] <= hi[1])
     return out
 
 
