@@ -24,9 +24,9 @@ from bench import report  # noqa: E402
 from bench.common import OUT_DIR  # noqa: E402
 from support.session import end_process_group  # noqa: E402
 
-#: seconds each script may run (the whole suite stays under 20 minutes on the dev machine)
-LIMITS = {'bench_e2e': 540.0, 'bench_model': 300.0, 'bench_building': 420.0,
-          'bench_world': 480.0}
+#: seconds each script may run (the whole suite takes about half an hour on the 2-core dev machine)
+LIMITS = {'bench_e2e': 660.0, 'bench_model': 300.0, 'bench_building': 420.0,
+          'bench_world': 480.0, 'bench_messages': 300.0}
 DEFAULT_LIMIT = 180.0
 
 

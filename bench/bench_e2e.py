@@ -94,7 +94,7 @@ def kitchen_live_bag() -> Optional[str]:
     if not os.path.isdir(folder):
         log('no %s: the live ONNX run is skipped' % folder)
         return None
-    return bags.frames_bag(folder, CACHE, KITCHEN_LIVE_FRAMES, timeout=900)
+    return bags.frames_bag(folder, CACHE, KITCHEN_LIVE_FRAMES, timeout=300)
 
 
 def configs(**det: Any):
@@ -356,12 +356,13 @@ def live_config_dir(min_pixels: int) -> str:
 
 def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
          variants: Sequence[Optional[int]] = (None, MIN_PIXELS_3),
-         kitchen: Optional[str] = None) -> None:
+         kitchen: bool = True) -> None:
     """The live graph at each ``rosbag play`` rate, for each of ``variants`` (one rospy
     session for all: rospy cannot start twice in a process): None = every ground-truth
     instance (records ``live ...``), a number = instances with fewer visible pixels left out
-    (``live ~3 objects per frame: ...``); then, given the ``kitchen`` bag, the real network at
-    30 Hz (:func:`live_onnx`)."""
+    (``live ~3 objects per frame: ...``); then, with ``kitchen``, the real network on the real
+    clip at 30 Hz (:func:`live_onnx`; its failure is raised after the records so far are
+    kept)."""
     from support.session import RosSession, wait_until_settled
 
     n_color, end_time, topics = bag_frames(bag) if variants else (0, 0.0, [])
@@ -444,19 +445,26 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
                 records.append(record('%s sustained rate (zero drops)' % prefix, 'Hz',
                                       [sustained], rates=list(rates), detector='ground_truth',
                                       bag=os.path.basename(bag), min_pixels=min_pixels or 1))
-            if kitchen is not None:
-                live_onnx(ros, lis, kitchen, records)
+            if kitchen:
+                try:
+                    live_onnx(ros, lis, records)
+                except Exception as exc:  # noqa: BLE001 - keep the ground-truth records
+                    log('live onnx run failed: %s: %s' % (type(exc).__name__, exc))
+                    raise
         finally:
             rospy.signal_shutdown('bench done')
 
 
-def live_onnx(ros, lis: 'Listener', bag: str, records: List[Dict[str, Any]]) -> None:
+def live_onnx(ros, lis: 'Listener', records: List[Dict[str, Any]]) -> None:
     """The live graph with the real network (default model, CPU) while ``rosbag play -r 1``
-    plays the real clip at its 30 Hz: the detection node takes the newest frame whenever it is
-    free (the others count as its ``dropped_frames``), so it maps what it can; records the
-    frames detected and mapped per second, the drops, and the lag growth (does the graph fall
-    behind the camera?)."""
+    plays the real clip (:func:`kitchen_live_bag`) at its 30 Hz: the detection node takes the
+    newest frame whenever it is free (the others count as its ``dropped_frames``), so it maps
+    what it can; records the frames detected and mapped per second, the drops, and the lag
+    growth (does the graph fall behind the camera?). Nothing without the shared clip."""
     from support.session import wait_until_settled
+    bag = kitchen_live_bag()
+    if bag is None:
+        return
     n_color, end_time, topics = bag_frames(bag)
     map_dir = tempfile.mkdtemp(prefix='bench_e2e_map_')
     launch = ros.launch('semantic_mapping', 'semantic_mapping.launch',
@@ -465,7 +473,7 @@ def live_onnx(ros, lis: 'Listener', bag: str, records: List[Dict[str, Any]]) -> 
     try:
         ros.wait_for_nodes(['/detection', '/mapping', '/world'], timeout=120)
         _wait_subscribed(ros, {'/detection_results': '/mapping', '/objects': '/world'})
-        time.sleep(3.0)     # the model is loaded and warmed up before the first frame
+        time.sleep(3.0)     # margin after the nodes registered (the model loads before that)
         lis.reset()
         cpu0 = node_cpu(launch.pid)
         t0 = time.monotonic()
@@ -543,11 +551,10 @@ def main() -> None:
 
 def measure_all(args, records: List[Dict[str, Any]], failures: List[str]) -> None:
     if args.only == 'live-onnx':
-        kb = kitchen_live_bag()
-        if kb is None:
+        if not os.path.isdir(shared_path('data', 'redkitchen')):
             failures.append('no shared redkitchen clip for the live ONNX run')
         else:
-            live('', records, (), variants=(), kitchen=kb)
+            live('', records, (), variants=())
         return
     bag = lab_bag()
     if args.only in (None, 'offline'):
@@ -574,7 +581,7 @@ def measure_all(args, records: List[Dict[str, Any]], failures: List[str]) -> Non
             records.extend(acc.records())
     if args.only in (None, 'live'):
         try:
-            live(bag, records, args.rates, kitchen=kitchen_live_bag())
+            live(bag, records, args.rates)
         except Exception as exc:  # noqa: BLE001 - keep the offline records
             failures.append('live pipeline: %s: %s' % (type(exc).__name__, exc))
 

@@ -6,11 +6,11 @@
   between the nodes: a ``DetectionArray`` (640x480 16UC1 depth, camera_info and 3 or 9 masks
   of 150x120 px, what the detection node publishes) and an ``ObjectArray`` of 3 observations of
   2000 points each (what the mapping node publishes); CPU ms per message.
-- through a real master (TCPROS on loopback): a publisher process sends 300 messages at 30 Hz
+- through a real master (TCPROS on loopback): a publisher process sends 200 messages at 30 Hz
   (an rgb8 640x480 ``Image``, 0.9 MB, and the DetectionArray above, 0.67 MB) to a subscriber
   process whose callback only counts; the subscriber's and the publisher's CPU per message,
   with the nodes' receive buffer (``semantic_mapping.ros.worker.RECV_BUFFER``) and with the
-  16 MiB buffer the nodes used before.
+  16 MiB buffer the nodes used before, three runs of each, interleaved (medians).
 """
 
 from __future__ import annotations
@@ -29,9 +29,10 @@ import numpy as np  # noqa: E402
 
 from bench.common import record, write_results  # noqa: E402
 
-#: messages each transport run sends, and their rate (the camera's)
-TRANSPORT_MESSAGES = 300
+#: messages each transport run sends, their rate (the camera's), and the runs of each buffer
+TRANSPORT_MESSAGES = 200
 TRANSPORT_HZ = 30.0
+TRANSPORT_RUNS = 3
 OLD_BUFFER = 1 << 24
 MASK_SHAPE = (150, 120)
 OBSERVATION_POINTS = 2000
@@ -180,31 +181,39 @@ def transport(records: List[Dict[str, Any]]) -> None:
         scripts[name] = os.path.join(tmp, name + '.py')
         with open(scripts[name], 'w') as f:
             f.write(text % {'root': ROOT})
+    buffers = (('the nodes\' receive buffer', RECV_BUFFER), ('a 16 MiB receive buffer', OLD_BUFFER))
     with RosSession() as ros:
         for kind, what in (('image', 'rgb8 640x480 Image'),
                            ('detections', 'DetectionArray 640x480, 3 masks')):
-            for buff in (RECV_BUFFER, OLD_BUFFER):
-                tag = '%s_%d' % (kind, buff)
-                sub = ros.popen([sys.executable, scripts['sub'], kind, str(TRANSPORT_MESSAGES),
-                                 str(buff)], log_name='sub_' + tag)
-                time.sleep(1.0)
-                pub = ros.popen([sys.executable, scripts['pub'], kind, str(TRANSPORT_MESSAGES),
-                                 str(TRANSPORT_HZ)], log_name='pub_' + tag)
-                sub.wait(TRANSPORT_MESSAGES / TRANSPORT_HZ + 90)
-                pub.wait(30)
-                n, sub_ms = _value(ros.log_path('sub_' + tag), 'SUBSCRIBER')
-                pub_ms = float(_value(ros.log_path('pub_' + tag), 'PUBLISHER_CPU_MS')[0])
-                params = {'messages': TRANSPORT_MESSAGES, 'received': int(n), 'hz': TRANSPORT_HZ,
-                          'buff_size': buff, 'load_average_1min': round(os.getloadavg()[0], 2)}
-                kib = '%d KiB' % (buff // 1024) if buff < (1 << 20) else '%d MiB' % (buff >> 20)
-                records.append(record('transport: %s received, buff_size %s: subscriber CPU '
-                                      'per message' % (what, kib), 'ms', [float(sub_ms)],
-                                      **params))
-                if buff == RECV_BUFFER:
-                    records.append(record('transport: %s sent: publisher CPU per message'
-                                          % what, 'ms', [pub_ms], **params))
-                log('%s, buff_size %s: %s of %d received; subscriber %.3f ms, publisher %.3f ms '
-                    'CPU per message' % (what, kib, n, TRANSPORT_MESSAGES, float(sub_ms), pub_ms))
+            sub_ms: Dict[int, List[float]] = {}
+            pub_ms: Dict[int, List[float]] = {}
+            loads: List[float] = []
+            for run in range(TRANSPORT_RUNS):       # the two buffers interleaved
+                for _, buff in buffers:
+                    tag = '%s_%d_%d' % (kind, buff, run)
+                    sub = ros.popen([sys.executable, scripts['sub'], kind,
+                                     str(TRANSPORT_MESSAGES), str(buff)], log_name='sub_' + tag)
+                    time.sleep(1.0)
+                    pub = ros.popen([sys.executable, scripts['pub'], kind,
+                                     str(TRANSPORT_MESSAGES), str(TRANSPORT_HZ)],
+                                    log_name='pub_' + tag)
+                    sub.wait(TRANSPORT_MESSAGES / TRANSPORT_HZ + 90)
+                    pub.wait(30)
+                    loads.append(round(os.getloadavg()[0], 2))
+                    _, ms = _value(ros.log_path('sub_' + tag), 'SUBSCRIBER')
+                    sub_ms.setdefault(buff, []).append(float(ms))
+                    pub_ms.setdefault(buff, []).append(
+                        float(_value(ros.log_path('pub_' + tag), 'PUBLISHER_CPU_MS')[0]))
+            for label, buff in buffers:
+                params = {'messages_per_run': TRANSPORT_MESSAGES, 'runs': TRANSPORT_RUNS,
+                          'hz': TRANSPORT_HZ, 'buff_size': buff, 'load_average_1min': loads}
+                records.append(record('transport: %s received with %s: subscriber CPU per message'
+                                      % (what, label), 'ms', sub_ms[buff], **params))
+                log('%s, %s (%d bytes): subscriber %s ms, publisher %s ms CPU per message (runs)'
+                    % (what, label, buff, sub_ms[buff], pub_ms[buff]))
+            records.append(record('transport: %s sent: publisher CPU per message' % what, 'ms',
+                                  pub_ms[RECV_BUFFER], messages_per_run=TRANSPORT_MESSAGES,
+                                  runs=TRANSPORT_RUNS, hz=TRANSPORT_HZ, load_average_1min=loads))
 
 
 def main() -> None:

@@ -302,32 +302,35 @@ def bench_reads(records, worlds, rng):
 
 #: the costs compared by :func:`growth_records`: (what, the record name with %d for the count)
 GROWTH_COSTS = (
-    ('update per object, insert', 'update per object, insert, %d stored (CPU time)'),
+    ('update per object, insert', 'update per object, insert, %d stored (CPU time)', 'operation'),
     ('update per object, merge same side',
-     'update per object, merge same side, %d stored (CPU time)'),
+     'update per object, merge same side, %d stored (CPU time)', 'operation'),
     ('update per object, merge new side',
-     'update per object, merge new side, %d stored (CPU time)'),
-    ('query radius 2 m, core', 'query radius 2 m, core, %d stored (CPU time)'),
-    ('get_all per object, core', 'get_all per object, core, %d stored (CPU time)'),
-    ('get_all, core (the whole map)', 'get_all, core, %d stored (CPU time)'),
-    ('world arrays per object', 'world arrays per object, %d stored'),
+     'update per object, merge new side, %d stored (CPU time)', 'operation'),
+    ('query radius 2 m, core', 'query radius 2 m, core, %d stored (CPU time)', 'operation'),
+    ('get_all per object, core', 'get_all per object, core, %d stored (CPU time)', 'per object'),
+    ('get_all, core (the whole map)', 'get_all, core, %d stored (CPU time)', 'whole map'),
+    ('world arrays per object', 'world arrays per object, %d stored', 'per object'),
 )
 
 
 def growth_records(records):
     """For each cost of :data:`GROWTH_COSTS`: its median at ``GROWTH[1]`` stored over its median
     at ``GROWTH[0]`` (CPU time where timed), as ``world growth A -> B stored: ...`` with the
-    param ``linear`` = B / A: sub-linear in the number stored = well under ``linear``. GetAll of
-    the whole map returns every object, so it grows linearly by definition; per object it does
-    not."""
+    param ``linear``: the ratio a cost linear in the number stored would show. One operation
+    (an update, a query) is linear at B / A, so sub-linear is well under it; a per-object share
+    of a whole-map operation (GetAll per object, arrays per object) is linear at 1 (the whole
+    grows as the map), so more than 1 is super-linear; the whole-map GetAll returns every
+    object, grows linearly by definition and has no ``linear`` (None)."""
     by_name = {r['name']: r for r in records}
     lo, hi = GROWTH
-    for what, name in GROWTH_COSTS:
+    for what, name, kind in GROWTH_COSTS:
         a, b = by_name.get(name % lo), by_name.get(name % hi)
         if a is None or b is None or a['median'] <= 0:
             continue
+        linear = {'operation': hi / lo, 'per object': 1.0, 'whole map': None}[kind]
         records.append(record('world growth %d -> %d stored: %s' % (lo, hi, what), 'x',
-                              [b['median'] / a['median']], linear=hi / lo,
+                              [b['median'] / a['median']], linear=linear, kind=kind,
                               clock='cpu' if 'CPU' in name else 'size',
                               **{'median_%d' % lo: a['median'], 'median_%d' % hi: b['median']}))
 

@@ -127,15 +127,18 @@ GOALS: List[Goal] = [
     Goal('Message path: DetectionArray (640x480 depth, 3 masks) deserialize, CPU', 'bench_messages',
          r'^message: DetectionArray 640x480, 3 masks: deserialize$', None, '', '-'),
     Goal('Message path: DetectionArray through TCPROS at 30 Hz, subscriber CPU per message '
-         '(the nodes\' 256 KiB receive buffer)', 'bench_messages',
-         r'^transport: DetectionArray 640x480, 3 masks received, buff_size 256 KiB', None, '', '-'),
+         '(the nodes\' receive buffer, 256 KiB)', 'bench_messages',
+         r'^transport: DetectionArray 640x480, 3 masks received with the nodes', None, '', '-'),
     Goal('Message path: the same with the 16 MiB receive buffer used before', 'bench_messages',
-         r'^transport: DetectionArray 640x480, 3 masks received, buff_size 16 MiB', None, '', '-'),
+         r'^transport: DetectionArray 640x480, 3 masks received with a 16 MiB', None, '', '-'),
     Goal('Message path: DetectionArray through TCPROS at 30 Hz, publisher CPU per message',
          'bench_messages', r'^transport: DetectionArray 640x480, 3 masks sent', None, '', '-'),
     Goal('Message path: rgb8 640x480 image through TCPROS at 30 Hz, subscriber CPU per message '
-         '(256 KiB buffer)', 'bench_messages',
-         r'^transport: rgb8 640x480 Image received, buff_size 256 KiB', None, '', '-'),
+         '(the nodes\' buffer)', 'bench_messages',
+         r'^transport: rgb8 640x480 Image received with the nodes', None, '', '-'),
+    Goal('Message path: the same image with the 16 MiB receive buffer used before',
+         'bench_messages', r'^transport: rgb8 640x480 Image received with a 16 MiB', None, '',
+         '-'),
     Goal('Building (36 rooms, 1077 objects): objects seen in enough frames to confirm them '
          '(3 within 10 s) that the map holds', 'bench_building',
          r'^building: seen objects the map holds', 100.0, '>=', '-', unit='%'),
@@ -242,19 +245,19 @@ def evaluate_goals(records: Sequence[Record], goals: Sequence[Goal] = GOALS) -> 
 
 def growth_rows(records: Sequence[Record]) -> List[Dict[str, Any]]:
     """World cost vs objects stored: one row per bench_world record named 'world growth A -> B
-    stored: ...' (the ratio of a cost's medians at B and A objects stored, param ``linear`` =
-    B / A); met when it is below ``linear`` (sub-linear in the number stored), except for the
-    whole-map GetAll, which returns every object and is shown without a goal."""
+    stored: ...' (the ratio of a cost's medians at B and A objects stored); its param
+    ``linear`` is the ratio a linear cost would show (B / A for one operation, 1 for a
+    per-object share of a whole-map one): met when below it (sub-linear in the number stored);
+    shown without a goal when ``linear`` is None (the whole-map GetAll returns every object)."""
     rows = []
     for r in records:
-        linear = r.get('params', {}).get('linear')
-        if r.get('script') != 'bench_world' or linear is None or \
-                not r['name'].startswith('world growth'):
+        if r.get('script') != 'bench_world' or not r['name'].startswith('world growth'):
             continue
-        whole = 'whole map' in r['name']
+        linear = r.get('params', {}).get('linear')
         rows.append({'what': 'World: ' + r['name'][len('world '):], 'thesis': '-',
-                     'goal': '-' if whole else 'sub-linear (< %g x)' % linear,
-                     'met': None if whole else float(r['median']) < float(linear), 'record': r})
+                     'goal': '-' if linear is None else 'sub-linear (< %g x)' % linear,
+                     'met': None if linear is None else float(r['median']) < float(linear),
+                     'record': r})
     return rows
 
 

@@ -24,6 +24,7 @@ PALETTE = np.array([
     [174, 199, 232], [255, 187, 120], [152, 223, 138], [255, 152, 150], [197, 176, 213],
     [196, 156, 148], [247, 182, 210], [199, 199, 199], [219, 219, 141], [158, 218, 229]],
     dtype=np.uint8)
+PALETTE.setflags(write=False)     # class_colour hands out rows of it
 
 
 #: the classes that get a palette entry of their own, in palette order (strong colours first)

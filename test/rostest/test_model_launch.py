@@ -17,13 +17,14 @@ import sys
 import tempfile
 import time
 import unittest
+import unittest.mock
 
 import rospy
 import rostest
 
 from semantic_mapping.detection.models import (DEFAULT_NAME, cache_dir, default_model,
                                                read_manifest, sha256_file)
-from semantic_mapping.paths import SHARED_MODEL
+from semantic_mapping.paths import SHARED_ENV, SHARED_MODEL, shared_path
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.realpath(__file__)), '..'))
 from support.session import RosSession  # noqa: E402
@@ -105,8 +106,9 @@ class ModelLaunchTest(unittest.TestCase):
         # with the variable unset the node's source is the shared model beside the repository,
         # checked by hash against the manifest (which may name another checkout's copy of the
         # same file: the cache is per user, not per checkout)
-        repo = os.path.dirname(os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
-        beside = os.path.join(os.path.dirname(repo), 'shared', *SHARED_MODEL)
+        with unittest.mock.patch.dict(os.environ):
+            os.environ.pop(SHARED_ENV, None)
+            beside = shared_path(*SHARED_MODEL)
         self.assertEqual(os.path.realpath(logged.group(1)), os.path.realpath(beside))
         manifest = read_manifest(path)
         self.assertEqual(logged.group(2), manifest['sha256'][:12])

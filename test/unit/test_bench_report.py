@@ -130,12 +130,17 @@ def test_growth_rows_call_a_cost_sub_linear_only_below_the_stored_ratio():
                record('world growth 1000 -> 10000 stored: query radius 2 m, core', 'x', [12.0],
                       linear=10.0),
                record('world growth 1000 -> 10000 stored: get_all, core (the whole map)', 'x',
-                      [10.5], linear=10.0),
+                      [10.5], linear=None),
+               record('world growth 1000 -> 10000 stored: get_all per object, core', 'x',
+                      [1.76], linear=1.0),
                record('update per object, insert, 1000 stored', 'ms', [0.3], stored=1000)]
     for r in records:
         r['script'] = 'bench_world'
     rows = {row['what']: row for row in report.growth_rows(records)}
-    assert len(rows) == 3
+    assert len(rows) == 4
+    # a per-object share of a whole-map cost that grows is super-linear in all
+    per_object = rows['World: growth 1000 -> 10000 stored: get_all per object, core']
+    assert per_object['met'] is False and per_object['goal'] == 'sub-linear (< 1 x)'
     insert = rows['World: growth 1000 -> 10000 stored: update per object, insert']
     assert insert['met'] is True and insert['goal'] == 'sub-linear (< 10 x)'
     assert rows['World: growth 1000 -> 10000 stored: query radius 2 m, core']['met'] is False
@@ -148,8 +153,14 @@ def test_bench_world_growth_records_divide_the_cpu_medians():
     records = [record('update per object, insert, %d stored (CPU time)' % n, 'ms', [ms], stored=n)
                for n, ms in ((100, 0.2), (1000, 0.3), (10000, 0.45))]
     records.append(record('world arrays per object, 1000 stored', 'kB', [35.0], stored=1000))
+    records += [record('world arrays per object, 10000 stored', 'kB', [35.7], stored=10000),
+                record('get_all, core, 1000 stored (CPU time)', 'ms', [4.0], stored=1000),
+                record('get_all, core, 10000 stored (CPU time)', 'ms', [50.0], stored=10000)]
     bench_world.growth_records(records)
-    growth = [r for r in records if r['name'].startswith('world growth')]
-    assert [r['name'] for r in growth] == \
-        ['world growth 1000 -> 10000 stored: update per object, insert']   # arrays: no 10000
-    assert abs(growth[0]['median'] - 1.5) < 1e-12 and growth[0]['params']['linear'] == 10.0
+    growth = {r['name']: r for r in records if r['name'].startswith('world growth')}
+    insert = growth['world growth 1000 -> 10000 stored: update per object, insert']
+    assert abs(insert['median'] - 1.5) < 1e-12 and insert['params']['linear'] == 10.0
+    arrays = growth['world growth 1000 -> 10000 stored: world arrays per object']
+    assert abs(arrays['median'] - 1.02) < 1e-12 and arrays['params']['linear'] == 1.0
+    whole = growth['world growth 1000 -> 10000 stored: get_all, core (the whole map)']
+    assert whole['params']['linear'] is None and abs(whole['median'] - 12.5) < 1e-12

@@ -26,6 +26,15 @@ def test_the_lab_scenes_classes_are_told_apart():
     assert _distinct(labels)
 
 
+def test_colours_are_pinned_and_read_only():
+    # the colours every picture and RViz view shows: a change here is a change users see
+    assert class_colour('chair').tolist() == [31, 119, 180]
+    assert class_colour('dining table').tolist() == [255, 127, 14]
+    assert class_colour('tv').tolist() == [214, 39, 40]
+    assert class_colour('bench').tolist() == [174, 199, 232]
+    assert not class_colour('chair').flags.writeable
+
+
 def test_any_name_has_a_stable_palette_colour():
     for name in COCO_NAMES + ['forklift', '', 'pallet jack']:
         c = class_colour(name)

@@ -53,3 +53,14 @@ def test_defaults_and_overrides():
 def test_errors_name_the_parameter(values, fragment):
     with pytest.raises(ConfigError, match=fragment):
         config_from_dict(Outer, values)
+
+
+@pytest.mark.parametrize('module,cls', [('semantic_mapping.detection.config', 'DetectionConfig'),
+                                        ('semantic_mapping.mapping', 'MappingConfig'),
+                                        ('semantic_mapping.world', 'WorldConfig')])
+def test_every_worker_queue_holds_at_least_one_frame(module, cls):
+    import importlib
+    config = getattr(importlib.import_module(module), cls)
+    assert config_from_dict(config, {'worker_queue': 2}).worker_queue == 2
+    with pytest.raises(ConfigError, match='worker_queue must be >= 1'):
+        config_from_dict(config, {'worker_queue': 0})

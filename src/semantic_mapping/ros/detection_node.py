@@ -11,8 +11,9 @@ Topics (private names; ``launch/detection.launch`` remaps them to the public one
   received; ``~debug_image`` (rgb8, masks, boxes, ``#track label score``) only while someone
   subscribes.
 
-Frames are processed on a worker thread; a frame arriving while another waits replaces it
-(newest wins, counted as ``dropped_frames``), so the node never falls behind the camera. Stage
+Frames are processed on a worker thread with up to ``~worker_queue`` frames waiting (default 1:
+a frame arriving while another waits replaces it; newest wins, counted as ``dropped_frames``),
+so the node never falls behind the camera. Stage
 timings (``convert``, ``preprocess``, ``inference``, ``postprocess``, ``tracking``, ``message``,
 ``callback``) and counters are published on ``/diagnostics`` and logged every ``~log_every``
 frames. Bad input (unsupported encoding, wrong ``step``, truncated data, depth not the colour

@@ -9,8 +9,9 @@ thread. The module imports no ROS; a node passes in rospy's log functions (``ros
   oldest item still waiting when the queue is full and counts it in the node's
   :class:`~semantic_mapping.timing.StageStats` under the node's own counter name
   (``dropped_frames``, ``frames_dropped_busy``, ``dropped``), so a node never falls more than
-  ``depth`` items behind its input. An exception from the handler is counted, logged with its traceback (throttled) and
-  survived: the next item is handled as usual.
+  ``depth`` items (plus the one being handled) behind its input. An exception from the handler
+  is counted, logged with its traceback (throttled) and survived: the next item is handled as
+  usual.
 - :class:`KeyedThrottle`: at most one line per kind of problem every ``period`` seconds, so
   one recurring problem does not hide another (``rospy.logwarn_throttle`` throttles per call
   site, whatever the text); the next line of a kind says how many were held back.
@@ -107,12 +108,14 @@ class KeyedThrottle:
 
 #: ``buff_size`` (bytes) of the subscriptions that carry images, DetectionArrays and
 #: ObjectArrays. rospy's receive thread calls ``socket.recv(buff_size)``, which allocates a buffer
-#: of that size on every call: 16 MiB cost 0.5 ms more CPU per 900 kB image than 256 KiB
-#: (measured: 1.72-1.77 against 1.21-1.27 ms per rgb8 640x480 message at 30 Hz). The usual advice
+#: of that size on every call: 16 MiB cost 0.4-0.7 ms more CPU per large message than 256 KiB
+#: (``bench/bench_messages.py``: the subscriber's CPU per rgb8 640x480 image or DetectionArray at
+#: 30 Hz, the two buffers interleaved). The usual advice
 #: of a buffer larger than the message keeps a slow callback from reading a backlog one message at
 #: a time; here every callback only hands the message to a :class:`LatestWorker`, so the receive
 #: thread never falls behind and a smaller buffer loses nothing.
 RECV_BUFFER = 1 << 18
+
 
 class LatestWorker:
     """A worker thread with a bounded queue where the newest items win.

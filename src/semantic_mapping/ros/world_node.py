@@ -3,8 +3,9 @@
 Topics (private names; ``launch/world.launch`` remaps ``~observations`` to ``/objects``):
 
 - in ``~observations`` (``semantic_mapping/ObjectArray``): one message per frame from the
-  mapping node, in ``~frame_id``; processed on a worker thread, newest frame wins (a frame
-  arriving while one is being processed replaces the waiting one; counted as ``dropped``).
+  mapping node, in ``~frame_id``; processed on a worker thread in order, with up to
+  ``~worker_queue`` frames waiting (one more drops the oldest waiting frame, counted as
+  ``dropped``).
 - out ``~objects`` (``ObjectArray``, no clouds) at ``~publish_rate``; ``~markers``
   (``visualization_msgs/MarkerArray``) and ``~map_cloud`` (``sensor_msgs/PointCloud2`` with
   ``rgb``, confirmed objects) at the same rate while someone subscribes.

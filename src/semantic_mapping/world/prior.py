@@ -28,6 +28,7 @@ import dataclasses
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
+
 from semantic_mapping.cloud import oriented_box
 from semantic_mapping.types import OrientedBox
 from semantic_mapping.world.merge import hull_vertices
