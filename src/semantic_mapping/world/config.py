@@ -130,6 +130,22 @@ class WorldConfig:
         autosave_period: save the map to ``map_dir`` every this many seconds; 0 = off.
         save_on_shutdown: save the map to ``map_dir`` when the node shuts down.
         marker_text_size: height of the text labels in RViz, metres.
+        change_detection: remove confirmed static objects that the camera looks through
+            (:mod:`semantic_mapping.world.change`; needs the frames' depth views from the
+            mapping node, ``view_cell`` > 0); False = objects stay for ever (thesis).
+        change_min_frames: an object is removed after this many frames in a row in which it
+            was seen through and not detected ...
+        change_min_seconds: ... spanning at least this many seconds.
+        change_through_fraction: a frame sees an object through when at least this share of
+            its in-view points (with depth, in range) have the measured depth behind them.
+        change_min_visible: ... and at least this many of its sampled points are in view.
+        change_depth_margin: measured depth within this many metres of a point is its surface;
+            farther behind is seen through, farther in front occludes it.
+        change_max_range: points farther from the camera than this (metres, along the optical
+            axis) are out of range: no evidence.
+        change_sample_points: the visibility test uses at most this many points per object.
+        change_removed_markers: removed objects are shown in RViz (``~markers``, namespace
+            ``removed``) for this many seconds; 0 = not shown.
     """
 
     frame_id: str = 'map'
@@ -167,6 +183,15 @@ class WorldConfig:
     autosave_period: float = 0.0
     save_on_shutdown: bool = True
     marker_text_size: float = 0.1
+    change_detection: bool = True
+    change_min_frames: int = 30
+    change_min_seconds: float = 2.0
+    change_through_fraction: float = 0.8
+    change_min_visible: int = 20
+    change_depth_margin: float = 0.15
+    change_max_range: float = 5.0
+    change_sample_points: int = 300
+    change_removed_markers: float = 10.0
 
     def max_size(self, label: str) -> float:
         """The largest box side an object of ``label`` may have, metres: ``class_max_size``
@@ -220,5 +245,15 @@ class WorldConfig:
         if self.max_observation_points < 1:
             raise ValueError('max_observation_points must be >= 1, got %r'
                              % self.max_observation_points)
+        for name in ('change_min_seconds', 'change_removed_markers'):
+            non_negative(name)
+        for name in ('change_depth_margin', 'change_max_range'):
+            positive(name)
+        if not 0.0 < self.change_through_fraction <= 1.0:
+            raise ValueError('change_through_fraction must lie in (0, 1], got %r'
+                             % self.change_through_fraction)
+        for name in ('change_min_frames', 'change_min_visible', 'change_sample_points'):
+            if getattr(self, name) < 1:
+                raise ValueError('%s must be >= 1, got %r' % (name, getattr(self, name)))
         if self.confirm_detections < 1:
             raise ValueError('confirm_detections must be >= 1, got %r' % self.confirm_detections)

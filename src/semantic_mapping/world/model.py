@@ -46,6 +46,7 @@ import numpy as np
 
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import reid
+from semantic_mapping.world.change import Change, ChangeDetector, DepthView
 from semantic_mapping.world.config import WorldConfig
 from semantic_mapping.world.index import CentroidIndex
 from semantic_mapping.world.objects import STAMP_HISTORY, LabelVote, MappedObject, majority_label
@@ -70,6 +71,8 @@ class UpdateResult:
             (``fuse_fragments``); ``assigned`` names the object they went to.
         kept_apart: (ID, ID) pairs that a view matched both of but that were not fused
             (:func:`~semantic_mapping.world.reid.fusion_refusal` says why).
+        change: what change detection did with the frame's view (None: no view, or
+            ``change_detection`` off); its ``removed`` objects have left the map.
     """
 
     assigned: List[Optional[int]] = dataclasses.field(default_factory=list)
@@ -79,6 +82,7 @@ class UpdateResult:
     rejected: List[str] = dataclasses.field(default_factory=list)
     fused: List[int] = dataclasses.field(default_factory=list)
     kept_apart: List[Tuple[int, int]] = dataclasses.field(default_factory=list)
+    change: Optional[Change] = None
 
 
 class WorldModel:
@@ -98,6 +102,8 @@ class WorldModel:
         # a moved centroid makes the tree's queries wider by the move: a quarter of the search
         # radius keeps them cheap
         self._index = CentroidIndex(rebuild_shift=0.25 * self.cfg.search_radius)
+        # change detection (world.change): evidence of absence; None = off (thesis)
+        self._change = ChangeDetector(self.cfg) if self.cfg.change_detection else None
 
     # ------------------------------------------------------------------------------ basics
     def __len__(self) -> int:
@@ -144,12 +150,16 @@ class WorldModel:
 
     # ------------------------------------------------------------------------------ update
     def update(self, observations: Sequence[ObjectRecord],
-               stamp: Optional[float] = None) -> UpdateResult:
+               stamp: Optional[float] = None, view: Optional[DepthView] = None) -> UpdateResult:
         """Add one frame's observations to the map (Algorithm 2 for each, as one batch).
 
         Args:
             observations: the frame's objects, points (N, 3) metres in ``cfg.frame_id``.
             stamp: the frame's time, seconds; None uses each observation's ``stamp``.
+            view: what the camera saw in the frame; with ``change_detection`` on, the
+                confirmed static objects it did not detect gather evidence of absence and
+                those that reach the rule leave the map (:mod:`~semantic_mapping.world.change`,
+                ``result.change``).
 
         Returns:
             :class:`UpdateResult`. Observations with fewer than ``cleaning.min_points`` finite
@@ -172,7 +182,22 @@ class WorldModel:
             self._insert_new(prepared, targets, alias, result)
             # line 9: the KD-tree follows
             self._refresh_index(changed, result)
+            # change detection (world.change): after the frame's matches are known
+            if self._change is not None and view is not None:
+                self._observe_view(view, result)
         return result
+
+    def _observe_view(self, view: DepthView, result: UpdateResult) -> None:
+        """Change detection's hook: the frame's view is evidence for the objects it detected
+        and against the others it looks through; the removed ones leave the map."""
+        detected = {oid for oid in result.assigned if oid is not None}
+        change = self._change.observe(self._objects, view, detected)
+        if change.removed:
+            for oid in change.removed:
+                del self._objects[oid]
+            self._index.remove(change.removed)
+            self._change.forget(change.removed)
+        result.change = change
 
     def _advance_clock(self, stamp: Optional[float],
                        prepared: Sequence[Optional[Observation]]) -> None:

@@ -25,6 +25,7 @@ from semantic_mapping import occupancy
 from semantic_mapping.cloud import oriented_box
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import merge, prior, support
+from semantic_mapping.world.change import Evidence
 from semantic_mapping.world.config import WorldConfig
 from semantic_mapping.world.observation import Observation
 
@@ -100,6 +101,8 @@ class MappedObject:
         frame_id: world frame.
         apart: IDs of the objects it was seen beside as a separate detection in one frame
             (never fused with it: ``keep_apart_coobserved``); saved.
+        change_evidence: change-detection evidence (:class:`~semantic_mapping.world.change.Evidence`,
+            immutable; None = none yet); saved when it holds something.
         keys: occupancy-grid keys of ``points`` for the Dice (derived, not saved).
         hull: convex-hull vertices of ``points`` when known (derived, not saved), so a merge
             recomputes the box from the hull and the added points only.
@@ -130,6 +133,7 @@ class MappedObject:
     dynamic: bool = False
     frame_id: str = 'map'
     apart: Set[int] = dataclasses.field(default_factory=set)
+    change_evidence: Optional[Evidence] = None
     keys: np.ndarray = dataclasses.field(default=None, repr=False, compare=False)  # type: ignore
     hull: Optional[np.ndarray] = dataclasses.field(default=None, repr=False, compare=False)
     support_keys: Optional[np.ndarray] = dataclasses.field(default=None, repr=False,

@@ -10,7 +10,9 @@ Each ``objects.json`` entry has: ``id``, ``label``, ``class_id``, ``score``, ``c
 ``first_seen`` / ``last_seen`` (seconds), ``stamps``, ``confirmed``, ``dynamic``, ``label_votes``
 {label: {``count``, ``max_score``, ``total_score``, ``class_id``}}, ``track_ids``, ``track_id``,
 ``apart`` (IDs of the objects it was seen beside as a separate detection in one frame, never
-fused with it; optional: maps saved before it load with none), ``n_points`` and ``cloud`` (the
+fused with it; optional: maps saved before it load with none), ``evidence`` (change detection's
+:class:`~semantic_mapping.world.change.Evidence`: ``through``, ``since``, ``last``, ``reseen``;
+written only when it holds something, optional), ``n_points`` and ``cloud`` (the
 PLY file name). Floats are written with full precision, so a
 round trip is exact.
 
@@ -45,6 +47,7 @@ from typing import Any, Dict, List, Sequence, Tuple
 import numpy as np
 
 from semantic_mapping.types import OrientedBox
+from semantic_mapping.world.change import Evidence
 from semantic_mapping.world.objects import LabelVote, MappedObject
 
 FORMAT = 'semantic_mapping/world_map'
@@ -203,7 +206,7 @@ def _floats(v: np.ndarray) -> List[Any]:
 
 def _entry(o: MappedObject) -> Dict[str, Any]:
     """The ``objects.json`` entry of one object (its cloud goes to ``object_<id>.ply``)."""
-    return {
+    entry = {
         'id': int(o.id), 'label': o.label, 'class_id': int(o.class_id), 'score': float(o.score),
         'centroid': _floats(o.centroid),
         'box': {'center': _floats(o.box.center), 'R': _floats(o.box.R),
@@ -219,6 +222,22 @@ def _entry(o: MappedObject) -> Dict[str, Any]:
         'n_points': int(np.asarray(o.points).reshape(-1, 3).shape[0]),
         'cloud': 'object_%d.ply' % int(o.id),
     }
+    # change detection's hook: the evidence, only when there is some (maps without stay as
+    # they were)
+    if o.change_evidence is not None and not o.change_evidence.empty():
+        entry['evidence'] = o.change_evidence.to_dict()
+    return entry
+
+
+def _evidence(d: Dict[str, Any], where: str) -> Any:
+    """The optional ``evidence`` of an entry as an Evidence (None when absent)."""
+    if 'evidence' not in d:
+        return None
+    e = _get(d, 'evidence', dict, where)
+    try:
+        return Evidence.from_dict(e)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise MapFormatError('%s: bad evidence %r (%s)' % (where, e, exc))
 
 
 def _get(d: Dict[str, Any], key: str, kind: Any, where: str) -> Any:
@@ -309,7 +328,7 @@ def _object(d: Any, root: str, index: str) -> MappedObject:
         n_detections=_get(d, 'n_detections', int, where),
         stamps=_numbers(_get(d, 'stamps', list, where), float, where + ' stamps'),
         confirmed=_get(d, 'confirmed', bool, where), dynamic=_get(d, 'dynamic', bool, where),
-        apart=apart)
+        apart=apart, change_evidence=_evidence(d, where))
 
 
 # ------------------------------------------------------------------------------ atomic swapping
