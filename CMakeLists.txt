@@ -15,7 +15,9 @@ add_message_files(
   Detection.msg
   DetectionArray.msg
   Object.msg
+  FrameView.msg
   ObjectArray.msg
+  Changes.msg
 )
 
 add_service_files(

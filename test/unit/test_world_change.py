@@ -264,3 +264,16 @@ def test_maps_without_evidence_have_no_evidence_field(tmp_path):
 def test_bad_evidence_is_refused(bad):
     with pytest.raises((ValueError, KeyError)):
         change.Evidence.from_dict(bad)
+
+
+@pytest.mark.parametrize('shape,cell', [((48, 64), 8), ((50, 61), 4), ((7, 9), 3)])
+def test_raw_depth_summary_equals_the_decoded_one(shape, cell):
+    """16UC1 summarized in raw units = min-pooling decode_depth's metres (same range rules)."""
+    from semantic_mapping.mapping.depth import decode_depth
+    rng = np.random.default_rng(shape[0])
+    raw = rng.integers(0, 9000, size=shape).astype(np.uint16)
+    raw[rng.random(shape) < 0.2] = 0
+    for scale, lo, hi in ((0.001, 0.1, 6.0), (0.0002, 0.3, 1.5), (0.001, 0.0, np.inf)):
+        want = summarize_depth(decode_depth(raw, scale, lo, hi), cell)
+        got = summarize_depth(raw, cell, scale, lo, hi)
+        np.testing.assert_array_equal(got, want)

@@ -84,12 +84,13 @@ class FrameSource:
 
 
 class SimSource(FrameSource):
-    """The simulator as a source; ``seconds`` bounds ``len()``."""
+    """The simulator as a source; ``seconds`` bounds ``len()``; ``scene``: a given
+    :class:`~semantic_mapping.sim.scene.Scene` (e.g. a second visit) instead of ``cfg.sim``'s."""
 
-    def __init__(self, cfg: CameraConfig, seconds: float = 3600.0):
+    def __init__(self, cfg: CameraConfig, seconds: float = 3600.0, scene=None):
         from semantic_mapping.sim.simulator import Simulator
         self.cfg = cfg
-        self.sim = Simulator(cfg.sim)
+        self.sim = Simulator(cfg.sim, scene)
         self.rate = cfg.sim.rate
         self._n = self.sim.n_frames(seconds)
 

@@ -82,6 +82,9 @@ class MappingConfig:
         stamp_jump_reset: when the stamps on /tf (per child frame) or of the frames jump back
             by more than this many seconds (a bag loop without simulated time), the tf buffer
             is cleared (static transforms kept); ROS time jumping back always clears it.
+        view_cell: each published ObjectArray carries the frame's depth summary (``view``:
+            the nearest valid depth of each ``view_cell`` x ``view_cell`` block of pixels) and
+            camera pose, for the world node's change detection; 0 = no view.
         stats_period: seconds between /diagnostics messages; 0 = off.
         stats_log_every: seconds between timing log lines; 0 = never.
     """
@@ -112,6 +115,7 @@ class MappingConfig:
     box: str = 'minimal'
     cloud: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
     stamp_jump_reset: float = 1.0
+    view_cell: int = 8
     stats_period: float = 1.0
     stats_log_every: float = 30.0
 
@@ -130,6 +134,9 @@ class MappingConfig:
         if self.erosion_kernel < 0 or self.erosion_iterations < 0:
             raise ValueError('erosion_kernel and erosion_iterations must be >= 0 (0 = off), got '
                              '%r and %r' % (self.erosion_kernel, self.erosion_iterations))
+        if self.view_cell < 0:
+            raise ValueError('view_cell must be >= 0 pixels (0 = no view), got %r'
+                             % self.view_cell)
         if self.pixel_stride < 1:
             raise ValueError('pixel_stride must be >= 1, got %r' % self.pixel_stride)
         if not self.background_gap >= 0.0:

@@ -26,11 +26,12 @@ from tf2_msgs.msg import TFMessage
 
 from semantic_mapping.geometry import (CameraIntrinsics, make_transform, quaternion_to_rotation,
                                        rotation_to_quaternion)
-from semantic_mapping.msg import Detection, DetectionArray, Object
+from semantic_mapping.msg import Changes, Detection, DetectionArray, FrameView, Object
 from semantic_mapping.types import DetectionFrame, Instance, ObjectRecord, OrientedBox
 
 if TYPE_CHECKING:  # annotations only: the camera sources pull in OpenCV
     from semantic_mapping.camera.frames import CameraFrame, FrameTransform
+    from semantic_mapping.world.change import Change, DepthView
 
 #: A stamp: ``rospy.Time`` / ``genpy.Time`` (used exactly as given) or float seconds.
 Stamp = Union[genpy.Time, float]
@@ -608,3 +609,50 @@ def msg_to_frame_skipping(msg: DetectionArray, distortion: bool = True
             skipped.append((i, 'detection %d (%r): %s' % (i, det.label, exc)))
     return (DetectionFrame(stamp=stamp_to_sec(msg.header.stamp), frame_id=msg.header.frame_id,
                            instances=instances, depth=depth, intrinsics=intr), skipped)
+
+
+# ------------------------------------------------------------------------- change detection
+
+def view_to_msg(view: 'DepthView', header: Header, cell: int) -> FrameView:
+    """A :class:`~semantic_mapping.world.change.DepthView` as a FrameView message; ``header``:
+    the colour image's (kept as it is), ``cell``: the block side in pixels."""
+    msg = FrameView(header=header, cell=int(cell), fx=float(view.fx), fy=float(view.fy),
+                    cx=float(view.cx), cy=float(view.cy),
+                    camera_pose=matrix_to_transform(view.T_world_camera))
+    msg.depth = numpy_to_image(np.asarray(view.depth, dtype=np.float32), '32FC1')
+    return msg
+
+
+def msg_to_view(msg: FrameView) -> Optional['DepthView']:
+    """The DepthView of a FrameView message; None for an empty one (no frame_id).
+
+    Raises:
+        ConversionError: a depth image that is not 32FC1 or does not decode, or intrinsics
+            or a pose that are not finite.
+    """
+    from semantic_mapping.world.change import DepthView
+    if not msg.header.frame_id:
+        return None
+    if msg.depth.encoding != '32FC1':
+        raise ConversionError('FrameView depth must be 32FC1 (metres), got %r'
+                              % msg.depth.encoding)
+    depth = np.array(image_to_numpy(msg.depth), dtype=np.float32)
+    depth[~np.isfinite(depth)] = 0.0
+    k = np.array([msg.fx, msg.fy, msg.cx, msg.cy], dtype=np.float64)
+    T = transform_to_matrix(msg.camera_pose)
+    if not (np.isfinite(k).all() and np.isfinite(T).all() and msg.fx > 0 and msg.fy > 0):
+        raise ConversionError('FrameView has non-finite or non-positive intrinsics or pose')
+    return DepthView(stamp=stamp_to_sec(msg.header.stamp), depth=depth, fx=float(msg.fx),
+                     fy=float(msg.fy), cx=float(msg.cx), cy=float(msg.cy), T_world_camera=T)
+
+
+def change_to_msg(change: 'Change', frame_id: str) -> Changes:
+    """A :class:`~semantic_mapping.world.change.Change` as a Changes message (header: the map
+    frame and the frame's stamp)."""
+    labels = {r.id: r.label for r in change.records}
+    return Changes(header=Header(stamp=sec_to_stamp(change.stamp), frame_id=frame_id),
+                   removed=[int(i) for i in change.removed],
+                   removed_labels=[labels.get(i, '') for i in change.removed],
+                   moved_from=[int(a) for a, _ in change.moved],
+                   moved_to=[int(b) for _, b in change.moved],
+                   added=[int(i) for i in change.added])

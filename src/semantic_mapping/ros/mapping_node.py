@@ -31,12 +31,15 @@ from tf2_msgs.msg import TFMessage
 from semantic_mapping.geometry import CameraIntrinsics
 from semantic_mapping.mapping import FrameError, FrameResult, MappingConfig, map_frame
 from semantic_mapping.mapping.camera_model import describe as describe_camera_model
-from semantic_mapping.msg import DetectionArray, ObjectArray
+from semantic_mapping.msg import DetectionArray, FrameView, ObjectArray
 from semantic_mapping.ros.conversions import (ConversionError, msg_to_frame_skipping,
-                                              object_to_msg, stamp_to_sec, transform_to_matrix)
+                                              object_to_msg, stamp_to_sec, transform_to_matrix,
+                                              view_to_msg)
 from semantic_mapping.ros.diagnostics import StatsPublisher
 from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
 from semantic_mapping.timing import StageStats
+from semantic_mapping.types import DetectionFrame
+from semantic_mapping.world.change import DepthView
 
 #: Counters the node publishes on /diagnostics (all start at 0).
 COUNTERS = ('frames_received', 'frames_published', 'frames_dropped_busy',
@@ -45,7 +48,7 @@ COUNTERS = ('frames_received', 'frames_published', 'frames_dropped_busy',
             'objects_dropped_too_few_points', 'objects_dropped_low_score',
             'objects_dropped_bad_score', 'objects_dropped_bad_detection',
             'objects_dropped_too_many', 'points_mask', 'points_projected', 'points_voxel',
-            'points_sor', 'points_ror', 'tf_resets', 'warnings')
+            'points_sor', 'points_ror', 'tf_resets', 'warnings', 'views_published')
 
 
 class DropFrame(Exception):
@@ -164,7 +167,7 @@ class MappingProcessor:
     """DetectionArray -> ObjectArray with ``T_world_camera`` from a tf2 buffer (no ROS graph).
 
     Stages timed into ``stats``: ``convert``, ``tf``, ``project``, ``filter``, ``box``,
-    ``to_msg`` and ``total``; the counters of :data:`COUNTERS` for objects and points.
+    ``to_msg``, ``view`` (the depth summary, ``view_cell`` > 0) and ``total``; the counters of :data:`COUNTERS` for objects and points.
 
     The camera model (pinhole, or the lens distortion of camera_info's D with
     ``cfg.undistort``) is checked whenever the frames' intrinsics change: ``log_camera(text,
@@ -311,6 +314,7 @@ class MappingProcessor:
             raise DropFrame('bad_input', 'frame %r has a zero header.stamp: the transform at the '
                             'image time cannot be looked up (tf2 would give the latest one); the '
                             'detection node must copy the colour image header' % frame.frame_id)
+        T_world_camera: Optional[np.ndarray] = None
         if frame.instances:
             if transform is None:
                 with stats.time('tf'):
@@ -324,6 +328,8 @@ class MappingProcessor:
                                 % (frame.frame_id, frame.stamp, exc))
         else:
             result = FrameResult(objects=[], instances=[])
+            if self.cfg.view_cell > 0 and not stamp.is_zero():
+                T_world_camera = self._view_transform(frame.frame_id, stamp, transform)
         where = 'frame %r at stamp %.6f: ' % (frame.frame_id, frame.stamp)
         result.warnings = [(kind, where + text) for kind, text in warnings + result.warnings]
         if result.warnings:
@@ -333,6 +339,10 @@ class MappingProcessor:
             out = ObjectArray(header=Header(stamp=stamp, frame_id=self.cfg.world_frame),
                               objects=[object_to_msg(obj, stamp=stamp)
                                        for obj in result.objects])
+        if self.cfg.view_cell > 0 and T_world_camera is not None:
+            with stats.time('view'):
+                out.view = frame_view(frame, msg.header, T_world_camera, self.cfg)
+            stats.count('views_published')
         for reason, n in result.dropped().items():
             stats.count('objects_dropped_' + reason, n)
         totals: Dict[str, int] = {}
@@ -344,6 +354,29 @@ class MappingProcessor:
                 stats.count('points_' + k, totals[k])
         stats.add('total', time.perf_counter() - t0)
         return out, result
+
+
+    def _view_transform(self, camera_frame: str, stamp,
+                        transform: Optional[Callable[[], np.ndarray]]) -> Optional[np.ndarray]:
+        """``T_world_camera`` for the view of a frame without detections, or None when it is not
+        known (the frame is still published, with an empty view)."""
+        try:
+            if transform is not None:
+                return transform()
+            with self.stats.time('tf'):
+                return self.lookup(camera_frame, stamp)
+        except DropFrame:
+            return None
+
+
+def frame_view(frame: DetectionFrame, header: Header, T_world_camera: np.ndarray,
+               cfg: MappingConfig) -> FrameView:
+    """The FrameView of one frame: its depth (valid range of ``cfg``, metres) min-pooled over
+    ``cfg.view_cell`` x ``cfg.view_cell`` pixel blocks, the scaled intrinsics and
+    ``T_world_camera`` ((4, 4) float64); ``header`` is the input's, kept as it is."""
+    view = DepthView.from_depth(frame.stamp, frame.depth, frame.intrinsics, T_world_camera,
+                                cfg.view_cell, cfg.depth_scale, cfg.min_depth, cfg.max_depth)
+    return view_to_msg(view, header, cfg.view_cell)
 
 
 class MappingNode:

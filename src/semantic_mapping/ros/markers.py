@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Iterable, List, Sequence, Tuple
 
 import numpy as np
+import rospy
 from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
@@ -19,6 +20,10 @@ from semantic_mapping.world.prior import box_corners
 
 BOX_NS = 'boxes'
 LABEL_NS = 'labels'
+#: namespace of the boxes of objects that change detection removed
+REMOVED_NS = 'removed'
+#: their colour (red)
+REMOVED_RGB = np.array([230, 30, 30])
 
 # the 12 edges of a box as pairs of corner indices; corner i has sign bits (x, y, z) of i
 # (the order of semantic_mapping.world.prior.box_corners)
@@ -72,6 +77,34 @@ def deletion_markers(ids: Iterable[int], header: Header) -> List[Marker]:
             m = Marker(header=header, ns=ns, id=int(oid), action=Marker.DELETE)
             m.pose.orientation.w = 1.0
             out.append(m)
+    return out
+
+
+def removed_markers(objects: Sequence[ObjectRecord], header: Header, lifetime: float,
+                    text_size: float = 0.1, line_width: float = 0.02) -> List[Marker]:
+    """For each object change detection removed: its box edges in red and a text
+    ``"removed chair #12"`` (ns ``removed``, marker ids 2 x id and 2 x id + 1), shown for
+    ``lifetime`` seconds (RViz drops them then)."""
+    out = []
+    identity = Quaternion(0.0, 0.0, 0.0, 1.0)
+    colour = _rgba(REMOVED_RGB, 1.0)
+    life = rospy.Duration.from_sec(float(lifetime))
+    for o in objects:
+        edges = box_edges(o.box)
+        m = Marker(header=header, ns=REMOVED_NS, id=2 * int(o.id), type=Marker.LINE_LIST,
+                   action=Marker.ADD, lifetime=life)
+        m.pose.orientation = identity
+        m.scale = Vector3(line_width, 0.0, 0.0)
+        m.color = colour
+        m.points = [Point(*p) for p in edges.tolist()]
+        t = Marker(header=header, ns=REMOVED_NS, id=2 * int(o.id) + 1,
+                   type=Marker.TEXT_VIEW_FACING, action=Marker.ADD, lifetime=life)
+        t.pose = Pose(Point(float(o.box.center[0]), float(o.box.center[1]),
+                            float(edges[:, 2].max()) + text_size), identity)
+        t.scale = Vector3(0.0, 0.0, text_size)
+        t.color = colour
+        t.text = 'removed %s #%d' % (o.label, o.id)
+        out += [m, t]
     return out
 
 

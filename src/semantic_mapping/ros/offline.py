@@ -51,7 +51,8 @@ from semantic_mapping.ros.conversions import (ConversionError, intrinsics_from_c
                                               stamp_to_sec)
 from semantic_mapping.ros.detection_node import FrameProcessor
 from semantic_mapping.ros.mapping_node import DropFrame, MappingProcessor
-from semantic_mapping.ros.offline_pipeline import CleanupClock, Pipeline, serialize
+from semantic_mapping.ros.offline_pipeline import (CleanupClock, Pipeline, change_entry,
+                                                   load_into, serialize)
 from semantic_mapping.ros.world_node import update_from_msg
 from semantic_mapping.timing import StageStats
 from semantic_mapping.world import WorldConfig, WorldModel, save_map
@@ -71,6 +72,10 @@ class OfflineResult:
             ``mapping``, ``world``, ``clean_up``); pipelined, summed over the processes, with
             the (de)serialization of the messages between them.
         map_dir: where the map was saved ('' if not saved).
+        loaded: objects of the map the run continued (``load_dir``), 0 if none.
+        changes: per frame in which change detection removed or confirmed objects: its
+            ``stamp``, ``removed`` IDs and their ``labels``, ``moved`` (removed, likely new)
+            pairs and ``added`` IDs.
     """
 
     frames: int = 0
@@ -83,6 +88,8 @@ class OfflineResult:
     stage_seconds: Dict[str, float] = dataclasses.field(default_factory=dict)
     stage_cpu_seconds: Dict[str, float] = dataclasses.field(default_factory=dict)
     map_dir: str = ''
+    loaded: int = 0
+    changes: List[Dict[str, object]] = dataclasses.field(default_factory=list)
 
 
 class _Totals:
@@ -230,6 +237,8 @@ class OfflineMapper:
         self.model = WorldModel(world)
         self.buffer: Optional[tf2_ros.Buffer] = None
         self.mapper: Optional[MappingProcessor] = None
+        self.load_dir = ''
+        self._changes: List[Dict[str, object]] = []
 
     def _topic_kinds(self) -> Dict[str, str]:
         tp = self.topics
@@ -239,17 +248,25 @@ class OfflineMapper:
         return kinds
 
     def run(self, bag_path: str, out_dir: str = '', progress: bool = True,
-            max_frames: int = 0, stream: Optional[TextIO] = None) -> OfflineResult:
-        """Map the bag; save the map to ``out_dir`` (if given).
+            max_frames: int = 0, stream: Optional[TextIO] = None,
+            load_dir: str = '') -> OfflineResult:
+        """Map the bag; save the map to ``out_dir`` (if given). With ``load_dir``, the map saved
+        there is continued (a second visit: its objects keep their IDs and change-detection
+        evidence), as a world node started on that ``map_dir`` and fed the bag would.
 
         Raises:
             OSError / rosbag.ROSBagException: the bag cannot be read, the map not written.
             ValueError: the bag lacks a topic the run needs (the message lists the bag's).
             PipelineError: with ``workers`` >= 1, a mapping worker or the world process failed
                 (the text has its traceback).
+            MapFormatError / ValueError: ``load_dir`` holds no readable map in the world frame.
         """
         stream = stream or sys.stderr
         res = OfflineResult()
+        if load_dir:
+            # checked here (the pipelined world process loads its own copy)
+            res.loaded = load_into(self.model, load_dir)
+            self.load_dir = load_dir
         tot = _Totals(('read', 'detection', 'mapping', 'world', 'clean_up'))
         t_start = time.perf_counter()
         kinds = self._topic_kinds()
@@ -262,6 +279,7 @@ class OfflineMapper:
             else:
                 first, last = self._run_serial(frames, res, tot, bar, max_frames)
         if not self.workers:
+            res.changes = list(self._changes)
             self._clean_up(tot)
             objs = self.model.objects()
             res.objects = len(objs)
@@ -374,7 +392,7 @@ class OfflineMapper:
         counts, stage seconds (summed over the processes, (de)serialization included) and map
         come from the world process. Returns the first and last frame stamps (s)."""
         pipe = Pipeline(self.workers, self.mapping_cfg, self.world_cfg, out_dir,
-                        self.queue_size)
+                        self.queue_size, self.load_dir)
         try:
             for color, parts in frames:
                 stamp = stamp_to_sec(color.header.stamp)
@@ -405,6 +423,7 @@ class OfflineMapper:
             res.dropped[reason] = res.dropped.get(reason, 0) + n
         res.objects, res.confirmed = summary['objects'], summary['confirmed']
         res.map_dir = summary['map_dir']
+        res.changes = summary['changes']
         for stage in ('mapping', 'world', 'clean_up'):
             tot.wall[stage] += summary['seconds'][stage]
             tot.cpu[stage] += summary['cpu'][stage]
@@ -468,7 +487,10 @@ class OfflineMapper:
 
     def update_world(self, msg) -> None:
         """One ObjectArray into the world model, exactly as the world node updates it."""
-        update_from_msg(self.model, msg, self.world_stats)
+        result, _ = update_from_msg(self.model, msg, self.world_stats)
+        entry = change_entry(result)
+        if entry is not None:
+            self._changes.append(entry)
 
     def timing_summary(self, res: OfflineResult) -> str:
         """A multi-line summary: totals per stage, then each component's stage medians."""
@@ -486,6 +508,15 @@ class OfflineMapper:
         for name, st in (('detection', self.detection_stats), ('mapping', self.mapping_stats),
                          ('world', self.world_stats)):
             lines.append('%s: %s' % (name, st.format()))
+        for ch in res.changes:
+            if ch['removed']:
+                moved = dict((a, b) for a, b in ch['moved'])
+                lines.append('change detection at %.3f: removed %s' % (ch['stamp'], ', '.join(
+                    '%s #%d%s' % (label, oid, ' (moved? now #%d)' % moved[oid]
+                                  if oid in moved else '')
+                    for oid, label in zip(ch['removed'], ch['labels']))))
+        if res.loaded:
+            lines.append('continued a map of %d objects' % res.loaded)
         lines.append('map: %d objects (%d confirmed)%s' % (res.objects, res.confirmed,
                                                            ' in %s' % res.map_dir
                                                            if res.map_dir else ''))

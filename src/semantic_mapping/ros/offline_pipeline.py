@@ -46,7 +46,7 @@ from semantic_mapping.msg import DetectionArray, ObjectArray
 from semantic_mapping.ros.mapping_node import DropFrame, MappingProcessor
 from semantic_mapping.ros.world_node import update_from_msg
 from semantic_mapping.timing import StageStats
-from semantic_mapping.world import WorldConfig, WorldModel, save_map
+from semantic_mapping.world import WorldConfig, WorldModel, read_map, save_map
 
 #: one message on a pipe: (header, payloads)
 Item = Tuple[Dict[str, Any], List[bytes]]
@@ -170,13 +170,40 @@ class CleanupClock:
         return False
 
 
+def load_into(model: WorldModel, map_dir: str) -> int:
+    """Continue the saved map at ``map_dir`` (a second visit): its objects, IDs, next free ID
+    and change-detection evidence go into ``model`` (replacing what it holds); returns how
+    many objects.
+
+    Raises:
+        MapFormatError: no readable map there. ValueError: it is in another frame than the
+            model's.
+    """
+    saved = read_map(map_dir)
+    if saved.frame_id != model.cfg.frame_id:
+        raise ValueError('the map at %s is in frame %r, the world model maps in %r'
+                         % (map_dir, saved.frame_id, model.cfg.frame_id))
+    return len(model.load(saved.objects, replace=True, next_id=saved.next_id))
+
+
+def change_entry(result) -> Optional[Dict[str, Any]]:
+    """A frame's change detection as a JSON-able entry (stamp, removed IDs and labels, moved
+    pairs, added IDs), or None when it changed nothing."""
+    ch = result.change if result is not None else None
+    if ch is None or not (ch.removed or ch.added):
+        return None
+    return {'stamp': ch.stamp, 'removed': list(ch.removed),
+            'labels': [r.label for r in ch.records], 'moved': [list(m) for m in ch.moved],
+            'added': list(ch.added)}
+
+
 def _world_process(cfg: WorldConfig, inboxes: List[Inbox], conn_out: Connection,
-                   out_dir: str) -> None:
+                   out_dir: str, load_dir: str = '') -> None:
     """Frames in order from the workers (frame i from worker i mod N) into a world model,
     clean-ups on their stamps, the last clean-up and the saved map; sends the summary (or
     ``{'error': text}``) to the front."""
     try:
-        summary = _world_loop(cfg, inboxes, out_dir)
+        summary = _world_loop(cfg, inboxes, out_dir, load_dir)
     except Exception:  # noqa: BLE001 - any failure goes back to the front
         summary = {'error': 'world process: %s' % traceback.format_exc()}
     try:
@@ -185,9 +212,12 @@ def _world_process(cfg: WorldConfig, inboxes: List[Inbox], conn_out: Connection,
         pass
 
 
-def _world_loop(cfg: WorldConfig, inboxes: List[Inbox], out_dir: str) -> Dict[str, Any]:
+def _world_loop(cfg: WorldConfig, inboxes: List[Inbox], out_dir: str,
+                load_dir: str = '') -> Dict[str, Any]:
     n = len(inboxes)
     model = WorldModel(cfg)
+    loaded = load_into(model, load_dir) if load_dir else 0
+    changes: List[Dict[str, Any]] = []
     world_stats = StageStats(window=1000000)
     mapping_stats = StageStats(window=1000000)
     clock = CleanupClock(cfg.cleanup_period)
@@ -238,8 +268,11 @@ def _world_loop(cfg: WorldConfig, inboxes: List[Inbox], out_dir: str) -> Dict[st
             dropped[meta['drop']] = dropped.get(meta['drop'], 0) + 1
         elif meta['blobs']:
             blob = meta['blobs'][0]
-            timed('world', lambda: update_from_msg(model, ObjectArray().deserialize(blob),
-                                                   world_stats))
+            result, _ = timed('world', lambda: update_from_msg(
+                model, ObjectArray().deserialize(blob), world_stats))
+            entry = change_entry(result)
+            if entry is not None:
+                changes.append(entry)
             mapped += 1
         stamps.append(meta['stamp'])
         if clock.due(meta['stamp']):
@@ -253,7 +286,7 @@ def _world_loop(cfg: WorldConfig, inboxes: List[Inbox], out_dir: str) -> Dict[st
             'confirmed': sum(1 for o in objs if o.confirmed), 'map_dir': map_dir,
             'first': stamps[0] if stamps else None, 'last': stamps[-1] if stamps else None,
             'seconds': seconds, 'cpu': cpu, 'world_stats': world_stats.state(),
-            'mapping_stats': mapping_stats.state()}
+            'mapping_stats': mapping_stats.state(), 'loaded': loaded, 'changes': changes}
 
 
 class Pipeline:
@@ -265,6 +298,7 @@ class Pipeline:
         world: the world model parameters.
         out_dir: where the world process saves the map ('' = not saved).
         queue_size: frames each receiving end buffers, >= 1.
+        load_dir: a saved map the world process continues (:func:`load_into`; '' = none).
 
     :meth:`put` one frame after the other, then :meth:`finish` for the summary; :meth:`close`
     (always, e.g. in ``finally``) ends the processes. Raises :class:`PipelineError` from
@@ -272,7 +306,7 @@ class Pipeline:
     """
 
     def __init__(self, workers: int, mapping: MappingConfig, world: WorldConfig,
-                 out_dir: str = '', queue_size: int = 4):
+                 out_dir: str = '', queue_size: int = 4, load_dir: str = ''):
         if workers < 1:
             raise ValueError('workers must be >= 1, got %r' % (workers,))
         ctx = multiprocessing.get_context('fork')
@@ -294,7 +328,8 @@ class Pipeline:
         mine_w = [r for r, _ in to_world] + [result_send]
         self.procs.append(ctx.Process(target=_child, name='offline_world', args=(
             [e for e in ends if all(e is not m for m in mine_w)], _world_child,
-            (world, [r for r, _ in to_world], result_send, out_dir, queue_size)), daemon=True))
+            (world, [r for r, _ in to_world], result_send, out_dir, queue_size, load_dir)),
+            daemon=True))
         for p in self.procs:
             p.start()
         for e in ends:
@@ -354,8 +389,8 @@ class Pipeline:
 
 
 def _world_child(cfg: WorldConfig, conns: List[Connection], conn_out: Connection, out_dir: str,
-                 queue_size: int) -> None:
-    _world_process(cfg, [Inbox(c, queue_size) for c in conns], conn_out, out_dir)
+                 queue_size: int, load_dir: str) -> None:
+    _world_process(cfg, [Inbox(c, queue_size) for c in conns], conn_out, out_dir, load_dir)
 
 
 def _child(close: List[Connection], target: Callable[..., None], args: tuple) -> None:

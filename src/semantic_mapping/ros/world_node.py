@@ -8,6 +8,11 @@ Topics (private names; ``launch/world.launch`` remaps ``~observations`` to ``/ob
 - out ``~objects`` (``ObjectArray``, no clouds) at ``~publish_rate``; ``~markers``
   (``visualization_msgs/MarkerArray``) and ``~map_cloud`` (``sensor_msgs/PointCloud2`` with
   ``rgb``, confirmed objects) at the same rate while someone subscribes.
+- out ``~changes`` (``semantic_mapping/Changes``): with ``~change_detection``, for each frame
+  whose view removed objects (seen through long enough, :mod:`semantic_mapping.world.change`)
+  or confirmed new ones: the removed IDs and labels, likely moves, the added IDs; removals are
+  logged and drawn in red on ``~markers`` (namespace ``removed``) for
+  ``~change_removed_markers`` seconds.
 
 Services: ``~remove_objects``, ``~query_objects``, ``~get_all_objects``, ``~clean_up``,
 ``~save_map``, ``~load_map`` (``semantic_mapping/srv``). A bad request (NaN or non-positive
@@ -35,7 +40,7 @@ import rospy
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from semantic_mapping.msg import ObjectArray
+from semantic_mapping.msg import Changes, ObjectArray
 from semantic_mapping.ros import conversions, markers
 from semantic_mapping.ros.diagnostics import StatsPublisher
 from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
@@ -76,8 +81,10 @@ def update_from_msg(model: WorldModel, msg: ObjectArray,
 
     Objects in another frame than the map's or that do not convert are skipped and counted
     (``wrong_frame``, ``bad_objects``); the others update the map in one batch at the message's
-    stamp. Timed into ``stats`` as ``update`` and ``update per object``; counts ``frames``,
-    ``inserted``, ``merged``, ``replaced``, ``rejected``.
+    stamp, with the message's ``view`` for change detection (a view that does not convert is
+    left out: ``bad_views``). Timed into ``stats`` as ``update`` and ``update per object``;
+    counts ``frames``, ``inserted``, ``merged``, ``replaced``, ``rejected``, ``views``,
+    ``change_removed``, ``change_added``.
 
     Returns:
         The update's result (None when the whole message was refused) and the problems found,
@@ -103,8 +110,14 @@ def update_from_msg(model: WorldModel, msg: ObjectArray,
             stats.count('bad_objects')
             problems.append('object %d (%r) skipped: %s' % (i, m.label, exc))
     stamp = conversions.stamp_to_sec(msg.header.stamp)
+    view = None
+    try:
+        view = conversions.msg_to_view(msg.view)
+    except conversions.ConversionError as exc:
+        stats.count('bad_views')
+        problems.append('the frame\'s view is left out (no change detection evidence): %s' % exc)
     t0 = time.perf_counter()
-    result = model.update(records, stamp if stamp > 0 else None)
+    result = model.update(records, stamp if stamp > 0 else None, view=view)
     dt = time.perf_counter() - t0
     stats.add('update', dt)
     if records:
@@ -115,6 +128,10 @@ def update_from_msg(model: WorldModel, msg: ObjectArray,
     stats.count('replaced', len(result.replaced))
     if result.rejected:
         stats.count('rejected', len(result.rejected))
+    if result.change is not None:
+        stats.count('views')
+        stats.count('change_removed', len(result.change.removed))
+        stats.count('change_added', len(result.change.added))
     return result, problems
 
 
@@ -137,6 +154,7 @@ class WorldNode:
         self.pub_objects = rospy.Publisher('~objects', ObjectArray, queue_size=1)
         self.pub_markers = rospy.Publisher('~markers', MarkerArray, queue_size=1)
         self.pub_cloud = rospy.Publisher('~map_cloud', PointCloud2, queue_size=1)
+        self.pub_changes = rospy.Publisher('~changes', Changes, queue_size=10)
         self._load_at_start()
 
         self.worker = LatestWorker(self.process, self.stats, dropped='dropped',
@@ -183,6 +201,28 @@ class WorldNode:
             self.throttle.log(rospy.logwarn, '%s: %d observation(s) not mapped: %s'
                               % (self.name, len(result.rejected),
                                  '; '.join(result.rejected[:3])))
+        change = result.change if result is not None else None
+        if change is not None and (change.removed or change.added):
+            self._publish_change(change)
+
+    def _publish_change(self, change) -> None:
+        """``~changes`` for one frame's :class:`~semantic_mapping.world.change.Change`; removals
+        logged and drawn on ``~markers``."""
+        if change.removed:
+            moved = dict(change.moved)
+            rospy.loginfo('%s: change detection removed %s', self.name, ', '.join(
+                '%s #%d%s' % (r.label, r.id, ' (moved? now #%d)' % moved[r.id]
+                              if r.id in moved else '') for r in change.records))
+        try:
+            self.pub_changes.publish(conversions.change_to_msg(change, self.cfg.frame_id))
+            if change.records and self.cfg.change_removed_markers > 0 \
+                    and self.pub_markers.get_num_connections() > 0:
+                header = conversions.make_header(rospy.Time.now(), self.cfg.frame_id)
+                self.pub_markers.publish(MarkerArray(markers=markers.removed_markers(
+                    change.records, header, self.cfg.change_removed_markers,
+                    self.cfg.marker_text_size)))
+        except rospy.ROSException:
+            pass  # shutting down
 
     # ---------------------------------------------------------------------------- services
     def _srv_remove(self, req) -> RemoveObjectsResponse:

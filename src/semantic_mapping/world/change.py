@@ -46,35 +46,75 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from semantic_mapping.types import ObjectRecord
+
 #: point classes of :func:`classify_points` (int8)
 OUTSIDE, OUT_OF_RANGE, NO_DEPTH, OCCLUDED, SURFACE, THROUGH = 0, 1, 2, 3, 4, 5
 #: the names of the classes, by code
 CLASS_NAMES = ('outside', 'out_of_range', 'no_depth', 'occluded', 'surface', 'through')
 
 
-def summarize_depth(depth_m: np.ndarray, cell: int) -> np.ndarray:
+def _raw_range(depth_scale: float, min_depth: float, max_depth: float) -> Tuple[int, int]:
+    """The 16UC1 values whose depth (float32 of value x ``depth_scale``, as
+    :func:`semantic_mapping.mapping.depth.decode_depth` computes it) lies in
+    [``min_depth``, ``max_depth``]: (lowest, highest), value 0 never valid."""
+    z = (np.arange(65536, dtype=np.float64) * float(depth_scale)).astype(np.float32)
+    lo = max(int(np.searchsorted(z, np.float32(min_depth), side='left')), 1)
+    hi = int(np.searchsorted(z, np.float32(max_depth), side='right')) - 1
+    return lo, hi
+
+
+def _block_min(x: np.ndarray, cell: int, fill) -> np.ndarray:
+    """Minimum of each ``cell`` x ``cell`` block of (H, W) ``x`` (padded with ``fill``)."""
+    H, W = x.shape
+    h, w = -(-H // cell), -(-W // cell)
+    if (h * cell, w * cell) != (H, W):
+        padded = np.full((h * cell, w * cell), fill, dtype=x.dtype)
+        padded[:H, :W] = x
+        x = padded
+    # rows first: the inner reduction runs over contiguous rows (fast)
+    return x.reshape(h, cell, w * cell).min(axis=1).reshape(h, w, cell).min(axis=2)
+
+
+def summarize_depth(depth: np.ndarray, cell: int, depth_scale: float = 0.001,
+                    min_depth: float = 0.0, max_depth: float = math.inf) -> np.ndarray:
     """The nearest valid depth of each ``cell`` x ``cell`` block of pixels (min-pooling).
 
     Args:
-        depth_m: (H, W) float32 metres, NaN (or <= 0, inf) where invalid.
+        depth: (H, W) uint16 raw depth (x ``depth_scale`` metres) or float32/float64 metres.
         cell: block side, pixels, >= 1; a partial block at the right or bottom border is a
             block of its own.
+        depth_scale, min_depth, max_depth: as in
+            :func:`semantic_mapping.mapping.depth.decode_depth`: 0, NaN, inf, negative depth
+            and depth outside [min_depth, max_depth] metres is invalid.
 
     Returns:
-        (ceil(H / cell), ceil(W / cell)) float32 metres, 0 where a block has no valid depth.
+        (ceil(H / cell), ceil(W / cell)) float32 metres, 0 where a block has no valid depth;
+        the same values as min-pooling ``decode_depth``'s metres.
     """
     if cell < 1:
         raise ValueError('cell must be >= 1 pixel, got %r' % (cell,))
-    d = np.asarray(depth_m, dtype=np.float32)
-    H, W = d.shape
-    h, w = -(-H // cell), -(-W // cell)
-    padded = np.full((h * cell, w * cell), np.inf, dtype=np.float32)
+    d = np.asarray(depth)
+    if d.dtype == np.uint16:
+        lo, hi = _raw_range(depth_scale, min_depth, max_depth)
+        top = np.uint16(65535)
+        m = _block_min(np.where((d >= lo) & (d <= hi), d, top), cell, top)
+        out = (m * float(depth_scale)).astype(np.float32)
+        out[m == top] = 0.0
+        if hi == 65535:                    # 65535 itself valid: told apart by the mask
+            has = _block_min(np.where((d >= lo) & (d <= hi), np.uint8(0), np.uint8(1)),
+                             cell, np.uint8(1)) == 0
+            out[has & (m == top)] = np.float32(65535 * float(depth_scale))
+        return out
+    if not np.issubdtype(d.dtype, np.floating):
+        raise ValueError('depth must be uint16 (raw units) or float (metres), got %s' % d.dtype)
+    z = d.astype(np.float32, copy=False)
     with np.errstate(invalid='ignore'):
-        valid = np.isfinite(d) & (d > 0)
-    padded[:H, :W] = np.where(valid, d, np.inf)
-    out = padded.reshape(h, cell, w, cell).min(axis=(1, 3))
-    out[~np.isfinite(out)] = 0.0
-    return out
+        valid = np.isfinite(z) & (z > 0) & (z >= np.float32(min_depth)) \
+            & (z <= np.float32(max_depth))
+    m = _block_min(np.where(valid, z, np.float32(np.inf)), cell, np.float32(np.inf))
+    m[~np.isfinite(m)] = 0.0
+    return m
 
 
 def scale_intrinsics(fx: float, fy: float, cx: float, cy: float,
@@ -108,14 +148,17 @@ class DepthView:
     T_world_camera: np.ndarray
 
     @classmethod
-    def from_depth(cls, stamp: float, depth_m: np.ndarray, intrinsics, T_world_camera: np.ndarray,
-                   cell: int) -> 'DepthView':
-        """The view of a full-resolution depth image ((H, W) float32 metres, NaN invalid) with
+    def from_depth(cls, stamp: float, depth: np.ndarray, intrinsics, T_world_camera: np.ndarray,
+                   cell: int, depth_scale: float = 0.001, min_depth: float = 0.0,
+                   max_depth: float = math.inf) -> 'DepthView':
+        """The view of a full-resolution depth image (as :func:`summarize_depth` takes it) with
         its :class:`~semantic_mapping.geometry.CameraIntrinsics`, summarized by ``cell``."""
         fx, fy, cx, cy = scale_intrinsics(intrinsics.fx, intrinsics.fy, intrinsics.cx,
                                           intrinsics.cy, cell)
-        return cls(stamp=float(stamp), depth=summarize_depth(depth_m, cell), fx=fx, fy=fy,
-                   cx=cx, cy=cy, T_world_camera=np.asarray(T_world_camera, dtype=np.float64))
+        return cls(stamp=float(stamp),
+                   depth=summarize_depth(depth, cell, depth_scale, min_depth, max_depth),
+                   fx=fx, fy=fy, cx=cx, cy=cy,
+                   T_world_camera=np.asarray(T_world_camera, dtype=np.float64))
 
     @property
     def position(self) -> np.ndarray:
@@ -216,12 +259,18 @@ class Change:
         moved: (removed ID, ID) pairs: a removed object and the object of its label, first seen
             after the removed one was last detected, nearest to it (likely where it went; a
             report only, the map is not changed by it).
+        added: IDs of objects confirmed in this frame (new to the map since it was started or
+            loaded), ascending.
+        records: the removed objects as they were (snapshots with their reported cloud and
+            box, for markers and logs), in the order of ``removed``.
         checked: objects the visibility test ran on; ``through``: of them, seen through.
     """
 
     stamp: float
     removed: List[int] = dataclasses.field(default_factory=list)
     moved: List[Tuple[int, int]] = dataclasses.field(default_factory=list)
+    added: List[int] = dataclasses.field(default_factory=list)
+    records: List[ObjectRecord] = dataclasses.field(default_factory=list)
     checked: int = 0
     through: int = 0
 
@@ -237,6 +286,11 @@ class ChangeDetector:
     def __init__(self, cfg):
         self.cfg = cfg
         self._samples: Dict[int, Tuple[np.ndarray, np.ndarray]] = {}   # id -> (points, sample)
+        self._confirmed: set = set()        # IDs known to be confirmed (for Change.added)
+
+    def known(self, ids: Iterable[int]) -> None:
+        """Objects already confirmed (a loaded map): not reported as added."""
+        self._confirmed.update(int(i) for i in ids)
 
     def sample(self, oid: int, points: np.ndarray) -> np.ndarray:
         """At most ``change_sample_points`` rows of ``points`` (every k-th, deterministic),
@@ -259,8 +313,12 @@ class ChangeDetector:
         cfg = self.cfg
         seen = set(detected)
         change = Change(stamp=view.stamp)
-        for oid in seen:
+        for oid in sorted(seen):
             obj = objects.get(oid)
+            if obj is not None and obj.confirmed and not obj.dynamic \
+                    and oid not in self._confirmed:
+                self._confirmed.add(oid)
+                change.added.append(oid)
             ev = obj.change_evidence if obj is not None else None
             if ev is not None and ev.through > 0:
                 obj.change_evidence = Evidence(reseen=ev.reseen + 1)
@@ -330,3 +388,4 @@ class ChangeDetector:
         """Drop the cached samples of ``ids`` (objects removed from the map)."""
         for oid in ids:
             self._samples.pop(oid, None)
+            self._confirmed.discard(oid)

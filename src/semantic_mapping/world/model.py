@@ -193,6 +193,7 @@ class WorldModel:
         detected = {oid for oid in result.assigned if oid is not None}
         change = self._change.observe(self._objects, view, detected)
         if change.removed:
+            change.records = [self._snapshot(self._objects[oid]) for oid in change.removed]
             for oid in change.removed:
                 del self._objects[oid]
             self._index.remove(change.removed)
@@ -562,4 +563,6 @@ class WorldModel:
             self._objects = collections.OrderedDict(sorted(self._objects.items()))
             self._next_id = top + 1
             self._rebuild_index()
+            if self._change is not None:       # change detection: loaded objects are not new
+                self._change.known(o.id for o in prepared if o.confirmed)
             return ids
