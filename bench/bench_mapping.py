@@ -12,7 +12,10 @@ synthetic frame with the same masks on planes at 1.5-2.5 m is used. ``T_world_ca
 from a real tf2 buffer holding the frame's pose as a dynamic transform at 30 Hz around the
 image stamp (so the lookup interpolates). Timed: ``MappingProcessor.process`` (decode the
 message, tf2 lookup, erode, project, voxel, SOR, ROR, box, ObjectArray) plus serializing the
-ObjectArray, which ``rospy.Publisher.publish`` does in the worker thread. Wall time and process
+ObjectArray, which ``rospy.Publisher.publish`` does in the worker thread. The default
+configuration includes the frame's depth view for change detection (``view_cell`` 8: the
+ObjectArray's ``view``); ``view_off`` is the same without it, and ``frame_view`` times the view
+alone (summary, message, serialization) with its size in bytes. Wall time and process
 CPU time are both recorded (the machine's 1-minute load average too): on a shared machine the
 wall time includes waiting for a core.
 
@@ -42,8 +45,9 @@ from bench.common import record, write_results  # noqa: E402
 from semantic_mapping.geometry import CameraIntrinsics  # noqa: E402
 from semantic_mapping.mapping import MappingConfig  # noqa: E402
 from semantic_mapping.paths import shared_dir  # noqa: E402
-from semantic_mapping.ros.conversions import frame_to_msg, matrix_to_transform  # noqa: E402
-from semantic_mapping.ros.mapping_node import MappingProcessor  # noqa: E402
+from semantic_mapping.ros.conversions import (frame_to_msg, matrix_to_transform,  # noqa: E402
+                                              msg_to_frame_skipping)
+from semantic_mapping.ros.mapping_node import MappingProcessor, frame_view  # noqa: E402
 from semantic_mapping.types import DetectionFrame, Instance  # noqa: E402
 
 SHARED = shared_dir()
@@ -162,6 +166,8 @@ def main(repeat: int = 60, warmup: int = 5) -> None:
         Case('sor_nb_neighbors_10', dataclasses.replace(
             base, cloud=dataclasses.replace(base.cloud, sor_nb_neighbors=10)), five, buf,
             BASE_OBJECTS),
+        # change detection's depth view (ObjectArray.view) left out
+        Case('view_off', dataclasses.replace(base, view_cell=0), five, buf, BASE_OBJECTS),
     ]
     series = {n: (cases[0] if n == BASE_OBJECTS else Case('default', base, message(n), buf, n))
               for n in SERIES}
@@ -196,9 +202,32 @@ def main(repeat: int = 60, warmup: int = 5) -> None:
                               np.asarray(case.cpu) * 1e3, note='process CPU time', **params))
         records.append(record('per object, %d detections' % n, 'ms',
                               np.asarray(case.wall) * 1e3 / n, **params))
+    records += view_records(five, T, base, repeat, warmup)
     records.append(record('load_average_1min', 'load', [os.getloadavg()[0]],
                           note='other processes on the machine while measuring'))
     write_results('bench_mapping', records)
+
+
+def view_records(msg, T, cfg: MappingConfig, repeat: int, warmup: int):
+    """The depth view of one frame alone (change detection): summary of the 640x480 16UC1
+    depth, FrameView message and its serialization; wall and CPU ms, bytes on the wire."""
+    frame, _ = msg_to_frame_skipping(msg, cfg.undistort)
+    wall, cpu, size = [], [], 0
+    for i in range(warmup + repeat):
+        c0, t0 = time.process_time(), time.perf_counter()
+        buff = io.BytesIO()
+        frame_view(frame, msg.header, T, cfg).serialize(buff)
+        if i >= warmup:
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        size = len(buff.getvalue())
+    params = {'view_cell': cfg.view_cell, 'depth': '%dx%d %s' % (
+        frame.depth.shape[1], frame.depth.shape[0], frame.depth.dtype), 'bytes': size}
+    return [record('frame_view', 'ms', np.asarray(wall) * 1e3,
+                   note='depth summary + FrameView message + serialization', **params),
+            record('frame_view_cpu', 'ms', np.asarray(cpu) * 1e3, note='process CPU time',
+                   **params),
+            record('frame_view_bytes', 'bytes', [size], note='FrameView on the wire', **params)]
 
 
 if __name__ == '__main__':

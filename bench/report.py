@@ -63,6 +63,10 @@ GOALS: List[Goal] = [
          r'^ground_truth whole callback$', None, '', '-'),
     Goal('Mapping: per frame at 5 objects', 'bench_mapping', r'^frame_callback_default$', 5.0, '<=',
          'mapping 10 ms per frame'),
+    Goal('Mapping: depth view per frame for change detection (view_cell 8: summary, message, '
+         'serialization)', 'bench_mapping', r'^frame_view$', None, '', '-'),
+    Goal('Mapping: depth view per frame, bytes on the wire', 'bench_mapping',
+         r'^frame_view_bytes$', None, '', '-', unit='bytes'),
     Goal('World: update per object, 1000 stored (merge, same side)', 'bench_world',
          r'^(world )?update per object, merge same side, 1000 stored$', 3.0, '<=', 'world 44 ms per object'),
     Goal('World: update per object, 1000 stored (merge, new face)', 'bench_world',

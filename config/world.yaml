@@ -56,8 +56,8 @@ cleanup_period: 1.0           # s, clean-up thread period, 0 = only via ~clean_u
 change_detection: true        # false = objects stay for ever (thesis); needs mapping view_cell > 0
 change_min_frames: 30         # removed after this many frames in a row seen through, not detected ...
 change_min_seconds: 2.0       # s ... spanning at least this long
-change_through_fraction: 0.8  # a frame sees it through: >= this share of its in-view points have depth behind them ...
-change_min_visible: 20        # ... and >= this many of its sampled points are in view with depth
+change_through_fraction: 0.8  # a frame sees it through: >= this share of its visible points have depth behind them ...
+change_min_visible: 20        # ... and >= this many of its sampled points are visible (in view, with depth, not occluded)
 change_depth_margin: 0.15     # m, measured depth this close to a point is its surface
 change_max_range: 5.0         # m, farther points are out of range (no evidence)
 change_sample_points: 300     # points per object the visibility test uses at most

@@ -371,11 +371,12 @@ class MappingProcessor:
 
 def frame_view(frame: DetectionFrame, header: Header, T_world_camera: np.ndarray,
                cfg: MappingConfig) -> FrameView:
-    """The FrameView of one frame: its depth (valid range of ``cfg``, metres) min-pooled over
+    """The FrameView of one frame: its depth (metres, ``cfg.min_depth`` and beyond) min-pooled over
     ``cfg.view_cell`` x ``cfg.view_cell`` pixel blocks, the scaled intrinsics and
     ``T_world_camera`` ((4, 4) float64); ``header`` is the input's, kept as it is."""
+    # depth beyond max_depth (too far to map objects from) still says what lies behind them
     view = DepthView.from_depth(frame.stamp, frame.depth, frame.intrinsics, T_world_camera,
-                                cfg.view_cell, cfg.depth_scale, cfg.min_depth, cfg.max_depth)
+                                cfg.view_cell, cfg.depth_scale, cfg.min_depth)
     return view_to_msg(view, header, cfg.view_cell)
 
 

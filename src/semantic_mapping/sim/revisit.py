@@ -69,18 +69,21 @@ class Revisit:
         removed: objects taken away.
         moved: index -> (dx, dy) metres it was carried by.
         hidden: the object closed in by the crate (0 = none); ``crate``: the crate's box.
+        unseen: objects whose box centre is never in view on the visit's path (given the
+            path: :class:`ViewTimes`), ascending.
     """
 
     removed: List[int] = dataclasses.field(default_factory=list)
     moved: Dict[int, Tuple[float, float]] = dataclasses.field(default_factory=dict)
     hidden: int = 0
     crate: Optional[OrientedBox] = None
+    unseen: List[int] = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> Dict[str, object]:
         """The JSON form (``changes.json``)."""
         return {'removed': list(self.removed),
                 'moved': {str(k): [float(v[0]), float(v[1])] for k, v in self.moved.items()},
-                'hidden': int(self.hidden),
+                'hidden': int(self.hidden), 'unseen': list(self.unseen),
                 'crate': None if self.crate is None else {
                     'center': [float(v) for v in self.crate.center],
                     'extent': [float(v) for v in self.crate.extent]}}
@@ -212,4 +215,7 @@ def second_visit(scene: Scene, cfg: RevisitConfig,
     if rev.crate is not None:
         structure = shapes.Mesh.concat([structure, _crate(scene.by_index()[rev.hidden])[0]])
     out = dataclasses.replace(scene, objects=[kept[i] for i in sorted(kept)], structure=structure)
+    if views is not None:
+        t = views.seconds(np.array([o.box.center for o in out.objects]))
+        rev.unseen = [o.index for o, sec in zip(out.objects, t.tolist()) if sec == 0.0]
     return out, rev

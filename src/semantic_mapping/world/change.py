@@ -21,8 +21,8 @@ still there is enough to keep the point.
 The rule (:class:`ChangeDetector`, parameters ``change_*`` of
 :class:`~semantic_mapping.world.config.WorldConfig`): in a frame where a confirmed static object
 was not detected, it is *seen through* when at least ``change_min_visible`` of its sampled
-points are in view with depth (OCCLUDED, SURFACE or THROUGH) and at least
-``change_through_fraction`` of those are THROUGH; its evidence (:class:`Evidence`) counts such
+points are visible (SURFACE or THROUGH: in view, in range, with depth, not hidden by something
+nearer) and at least ``change_through_fraction`` of those are THROUGH; its evidence (:class:`Evidence`) counts such
 frames in a row. A frame where it is detected, or where it is in view with at least as many
 SURFACE points as THROUGH ones (it is there, the detector missed it), ends the run. It is removed
 when the run reaches ``change_min_frames`` frames spanning at least ``change_min_seconds``.
@@ -343,7 +343,8 @@ class ChangeDetector:
         owner = np.repeat(np.arange(len(ids)), counts)
         per = np.zeros((len(ids), len(CLASS_NAMES)), dtype=np.int64)
         np.add.at(per, (owner, codes.astype(np.int64)), 1)
-        in_view = per[:, OCCLUDED] + per[:, SURFACE] + per[:, THROUGH]
+        # visible: occluded points are hidden by something nearer, never evidence
+        in_view = per[:, SURFACE] + per[:, THROUGH]
         for k, oid in enumerate(ids):
             if in_view[k] < cfg.change_min_visible:
                 continue

@@ -137,8 +137,9 @@ class WorldConfig:
             was seen through and not detected ...
         change_min_seconds: ... spanning at least this many seconds.
         change_through_fraction: a frame sees an object through when at least this share of
-            its in-view points (with depth, in range) have the measured depth behind them.
-        change_min_visible: ... and at least this many of its sampled points are in view.
+            its visible points (in view and range, with depth, not hidden by something nearer)
+            have the measured depth behind them ...
+        change_min_visible: ... and at least this many of its sampled points are visible.
         change_depth_margin: measured depth within this many metres of a point is its surface;
             farther behind is seen through, farther in front occludes it.
         change_max_range: points farther from the camera than this (metres, along the optical
