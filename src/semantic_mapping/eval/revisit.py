@@ -6,8 +6,8 @@ the simulator's ground truth of both visits (``<bag>_gt/objects.json``; the seco
 
 - no removed object is left (no map object of its label on its old box);
 - each moved object is in the map exactly once, at its new place, and not at the old one;
-- every map object that stood on an untouched object after the first visit is still there
-  under the same ID (the hidden one and those the second visit never saw included);
+- every confirmed map object that stood on an untouched object after the first visit is still
+  there under the same ID (the hidden one and those the second visit never saw included);
 - no object of the second visit is in the map twice (more than the first map had).
 
 A map object *stands on* a ground-truth object of its label when at least ``min_share`` of its
@@ -122,18 +122,31 @@ class RevisitReport:
         return out
 
 
+def truth_of_scene(scene) -> Dict[int, TruthObject]:
+    """The objects of a :class:`~semantic_mapping.sim.scene.Scene` as truth (``n_points`` -1:
+    not known)."""
+    return {o.index: TruthObject(o.index, o.label, o.box, -1) for o in scene.objects}
+
+
 def check_revisit(first_map: str, second_map: str, first_gt: str,
                   second_gt: str) -> RevisitReport:
     """The acceptance check (module docstring) of the maps after each visit against the
     ground-truth folders of both visits (``second_gt`` holds ``changes.json``)."""
     with open(os.path.join(second_gt, 'changes.json'), encoding='utf-8') as f:
         changes = json.load(f)
+    return check_maps(load_map(first_map), load_map(second_map), read_truth(first_gt),
+                      read_truth(second_gt), changes)
+
+
+def check_maps(m1: Sequence, m2: Sequence, t1: Dict[int, TruthObject],
+               t2: Dict[int, TruthObject], changes: Dict) -> RevisitReport:
+    """:func:`check_revisit` on loaded maps (MappedObject lists), the truth of both visits and
+    the changes (``Revisit.to_dict()``'s form)."""
     removed = set(int(i) for i in changes['removed'])
     moved = set(int(i) for i in changes['moved'])
     hidden = int(changes.get('hidden') or 0)
-    t1, t2 = read_truth(first_gt), read_truth(second_gt)
-    m1, m2 = load_map(first_map), load_map(second_map)
-    a1 = assign(m1, t1)
+    # the first map's confirmed objects (unconfirmed ones follow the clean-up rule)
+    a1 = assign([o for o in m1 if o.confirmed], t1)
     old_boxes = {i: t for i, t in t1.items() if i in removed | moved}
     a2_old = assign(m2, old_boxes)
     a2 = assign(m2, t2)
