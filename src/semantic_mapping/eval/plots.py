@@ -7,6 +7,8 @@ the Agg canvas; no pyplot, no display).
 - ``topdown.png`` (:func:`plot_topdown`): the reference cloud from above with the map's object
   clouds, the annotated boxes (black; dotted grey: skipped, no reference points) and the map's
   boxes (green: true positive at the focus threshold, red: not).
+- :func:`plot_revisit`: before / after top-down of a map continued by a second visit (change
+  detection's removals in red, new objects in green).
 - :func:`plot_map_topdown`: a saved map without ground truth (e.g. real data), each object's
   cloud and box outline in its class's colour, seen along any "up" direction.
 - ``map_3d.png``: the map in 3D over the reference cloud from two viewpoints
@@ -19,11 +21,12 @@ Every top-down picture projects world points, metres, onto the plane normal to "
 from __future__ import annotations
 
 import os
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from semantic_mapping.eval.evaluate import EvalResult
 from semantic_mapping.eval.labelcloud import LabelBox
@@ -245,6 +248,72 @@ def plot_map_topdown(objects: Sequence[Any], path: str, title: str,
     ax.set_xlabel('m')
     ax.set_ylabel('m')
     ax.set_title(title)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    return _save(fig, path)
+
+
+def plot_revisit(first: Sequence[Any], second: Sequence[Any], path: str, title: str = '',
+                 removed: Sequence[int] = (), extra_boxes: Sequence[Tuple[str, Any]] = ()
+                 ) -> str:
+    """Before / after, top-down (world +z up), of a map continued by a second visit: the left
+    panel the first map, the right one the second; each object's points and box in its class's
+    colour, ``label #id``; on the right the first map's objects that change detection removed
+    (``removed`` IDs) as red dashed outlines, and objects new since the first map with a green
+    outline.
+
+    Args:
+        first, second: map objects (``id``, ``label``, ``points`` (N, 3) metres, ``centroid``,
+            ``box``), e.g. :func:`semantic_mapping.world.load_map`'s.
+        path: the PNG to write.
+        title: the picture's title.
+        removed: IDs of ``first`` removed by change detection.
+        extra_boxes: (name, OrientedBox) drawn grey and named on the right (e.g. the
+            simulator's crate).
+
+    Returns:
+        ``path``.
+    """
+    basis = topdown_basis()
+    colors = _class_colors(sorted({str(o.label) for o in list(first) + list(second)}))
+    fig = _figure(14.0, 6.5)
+    old_ids = {o.id for o in first}
+    gone = set(int(i) for i in removed)
+    for k, (objects, name) in enumerate(((first, 'first visit: %d objects' % len(first)),
+                                         (second, 'after the second visit: %d objects'
+                                          % len(second)))):
+        ax = fig.add_subplot(1, 2, k + 1)
+        for o in objects:
+            col = colors[str(o.label)]
+            _scatter(ax, o.points, basis, s=1.2, color=col)
+            new = k == 1 and o.id not in old_ids
+            if getattr(o, 'box', None) is not None:
+                _outline(ax, o.box, str(o.label), basis, '-', lw=2.0 if new else 0.8,
+                         color='tab:green' if new else col)
+            c = np.asarray(o.centroid, dtype=np.float64) @ basis
+            ax.text(c[0], c[1], '%s #%d%s' % (o.label, o.id, ' new' if new else ''),
+                    fontsize=6, ha='center', color='tab:green' if new else 'k')
+        if k == 1:
+            for o in first:
+                if o.id in gone and getattr(o, 'box', None) is not None:
+                    _outline(ax, o.box, str(o.label), basis, '--', lw=1.5, color='tab:red')
+                    c = np.asarray(o.centroid, dtype=np.float64) @ basis
+                    ax.text(c[0], c[1], 'removed %s #%d' % (o.label, o.id), fontsize=6,
+                            ha='center', va='top', color='tab:red')
+            for label, box in extra_boxes:
+                _outline(ax, box, label, basis, '-', lw=1.5, color='0.4')
+                c = np.asarray(box.center, dtype=np.float64) @ basis
+                ax.text(c[0], c[1], label, fontsize=6, ha='center', va='bottom', color='0.3')
+        ax.set_aspect('equal', adjustable='datalim')
+        ax.set_xlabel('x (m)')
+        ax.set_ylabel('y (m)')
+        ax.set_title(name, fontsize=9)
+    handles = [Line2D([], [], marker='o', ls='', ms=4, color=colors[c]) for c in colors]
+    handles += [Line2D([], [], ls='--', color='tab:red'), Line2D([], [], color='tab:green')]
+    fig.legend(handles, list(colors) + ['removed by change detection', 'new object'],
+               loc='lower center', ncol=min(len(handles), 8), fontsize=7, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.14, top=0.9, wspace=0.12)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     return _save(fig, path)
 
