@@ -30,7 +30,7 @@ VIEW_APT_PKGS := rviz python3-rviz xvfb
 
 PKG_SOURCES := package.xml CMakeLists.txt setup.py $(wildcard msg/*.msg srv/*.srv)
 
-.PHONY: help setup apt apt-view venv links build model test py38 demo eval-real screenshot \
+.PHONY: help setup apt apt-view venv links build model test py38 demo eval-real eval-revisit screenshot \
 	pictures bench stress clean
 
 help:
@@ -39,6 +39,7 @@ help:
 	@echo "make setup  - apt packages, .venv, catkin workspace in .ws, the default model (idempotent)"
 	@echo "make eval-real - map the shared real clip (ONNX detector) and score it against its annotation"
 	@echo "make screenshot - the shipped RViz config in real RViz (Xvfb) during the demo bag, checked"
+	@echo "make eval-revisit - change detection: two visits of the lab, checked (UPDATE=1: README)"
 	@echo "make pictures - the README's RViz screenshot and detector view (docs/)"
 	@echo "make bench  - benchmarks (results in bench/)"
 	@echo "make stress - long fault, load and replay runs (minutes; results in stress/out/)"
@@ -120,6 +121,11 @@ demo: setup
 # against data/redkitchen/annotations.json (make eval-real UPDATE=1 also rewrites the README's table).
 eval-real: setup
 	$(RUN) $(PY) $(ROOT)/scripts/eval_real.py $(if $(UPDATE),--update-readme)
+
+# Change detection on two visits of the simulator's lab (the demo bag, then a second visit with
+# objects removed, moved and hidden): maps, checks, before/after picture (UPDATE=1: the README's).
+eval-revisit: setup
+	$(RUN) $(PY) $(ROOT)/scripts/eval_revisit.py $(if $(UPDATE),--update-readme)
 
 # The shipped RViz config in RViz under Xvfb while the pipeline maps the demo bag (recorded
 # once, as make demo does): screenshot and checks in demo_output/rviz/, the README's docs/rviz.png.

@@ -32,6 +32,7 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')
 ROOT = os.path.dirname(os.path.dirname(os.path.realpath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'test'))      # the development tooling, test/support
 
+from support import bags  # noqa: E402
 from support.bags import ground_truth_dir, run_tool  # noqa: E402
 from support.pictures import docs_picture  # noqa: E402
 from support.readme import update_section  # noqa: E402
@@ -45,6 +46,7 @@ from semantic_mapping.ros.offline import OfflineMapper, default_workers  # noqa:
 from semantic_mapping.types import OrientedBox  # noqa: E402
 from semantic_mapping.world import WorldConfig, load_map  # noqa: E402
 
+CACHE = os.path.join(ROOT, 'demo_output', 'cache')
 README_BEGIN = '<!-- revisit results: begin (written by scripts/eval_revisit.py --update-readme) -->'
 README_END = '<!-- revisit results: end -->'
 #: the second visit make_sim_bag records when --second-bag is missing
@@ -70,8 +72,10 @@ def run(config_dir: str, preset: str, bag: str, out: str, load: str = '',
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--first-bag', required=True, help='the first visit (make_sim_bag, lab)')
-    ap.add_argument('--second-bag', required=True,
+    ap.add_argument('--first-bag', default='',
+                    help="the first visit (make_sim_bag, lab; default: make demo's bag, "
+                         "recorded into demo_output/cache when missing)")
+    ap.add_argument('--second-bag', default=os.path.join(CACHE, 'lab_second_visit.bag'),
                     help='the second visit (recorded here with make_sim_bag --second-visit '
                          'when missing)')
     ap.add_argument('--first-map', action='append', default=[], metavar='PRESET=DIR',
@@ -84,6 +88,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = ap.parse_args(argv)
     given = dict(item.split('=', 1) for item in args.first_map)
     os.makedirs(args.out, exist_ok=True)
+    if not args.first_bag:
+        args.first_bag = bags.sim_bag(CACHE, *bags.DEMO_BAG, quiet=False, timeout=3600)
     if not os.path.exists(args.second_bag):
         log('recording the second visit %s' % args.second_bag)
         run_tool('make_sim_bag', SECOND_VISIT + ['--out', args.second_bag], timeout=3600)
@@ -126,7 +132,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                                '2 moved, 1 closed in by a crate)', removed, extra)
         log('picture %s' % picture)
     if args.update_readme:
-        block = '%s\n%s\n%s' % (README_BEGIN, readme_block(results, changes), README_END)
+        block = '%s\n%s\n%s' % (README_BEGIN, readme_block(results, changes, args.first_bag,
+                                                         args.second_bag), README_END)
         if update_section(os.path.join(ROOT, 'README.md'), README_BEGIN, README_END, block,
                           heading='#### Change detection results (generated)'):
             log('README.md change-detection section updated')
@@ -136,13 +143,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     return 0 if ok else 1
 
 
-def readme_block(results: Dict[str, Dict], changes: Dict) -> str:
+def recording(bag: str) -> str:
+    """'S s at R Hz' of a make_sim_bag recording (its ``.settings.json``), '' if unknown."""
+    try:
+        with open(bag + '.settings.json', encoding='utf-8') as f:
+            settings = json.load(f)['settings']
+        return '%g s at %g Hz' % (settings['seconds'], settings['sim']['rate'])
+    except (OSError, ValueError, KeyError):
+        return ''
+
+
+def readme_block(results: Dict[str, Dict], changes: Dict, first: str, second: str) -> str:
     """The README section: the scenario, one row per preset and mode, the picture."""
-    moved = ', '.join(sorted(changes['moved']))
-    lines = ['Second visit of the lab (%s): removed instances %s, moved %s, instance %s closed '
-             'in by a crate, %s never in view; default configuration, %s.'
-             % (' '.join(SECOND_VISIT[2:6]), changes['removed'], moved, changes['hidden'],
-                changes.get('unseen', []), time.strftime('%Y-%m-%d')), '',
+    moved = ', '.join(sorted(changes['moved'], key=int))
+    lines = ['First visit %s, second visit %s an hour later (`make_sim_bag --second-visit`): '
+             'instances %s removed, %s moved, %s closed in by a crate, %s never in view on the '
+             'second path; default configuration, %s.'
+             % (recording(first), recording(second), changes['removed'], moved,
+                changes['hidden'], changes.get('unseen', []), time.strftime('%Y-%m-%d')), '',
              '| preset | change detection | objects before → after | removed (map IDs) | '
              'removed objects left | moved not once at the new place | untouched lost | '
              'duplicates | hidden kept | outside the path kept | all checks |',
