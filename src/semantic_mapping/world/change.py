@@ -257,8 +257,8 @@ class Change:
         stamp: the frame's time, seconds.
         removed: IDs removed (seen through long enough), ascending.
         moved: (removed ID, ID) pairs: a removed object and the object of its label, first seen
-            after the removed one was last detected, nearest to it (likely where it went; a
-            report only, the map is not changed by it).
+            after the removed one was last detected and not yet paired with another, nearest
+            to it (likely where it went; a report only, the map is not changed by it).
         added: IDs of objects confirmed in this frame (new to the map since it was started or
             loaded), ascending.
         records: the removed objects as they were (snapshots with their reported cloud and
@@ -287,6 +287,7 @@ class ChangeDetector:
         self.cfg = cfg
         self._samples: Dict[int, Tuple[np.ndarray, np.ndarray]] = {}   # id -> (points, sample)
         self._confirmed: set = set()        # IDs known to be confirmed (for Change.added)
+        self._paired: set = set()           # IDs already reported as where a removed one went
 
     def known(self, ids: Iterable[int]) -> None:
         """Objects already confirmed (a loaded map): not reported as added."""
@@ -366,23 +367,25 @@ class ChangeDetector:
         change.moved = self._moved(objects, change.removed)
         return change
 
-    @staticmethod
-    def _moved(objects: Dict[int, 'object'], removed: Sequence[int]) -> List[Tuple[int, int]]:
+    def _moved(self, objects: Dict[int, 'object'],
+               removed: Sequence[int]) -> List[Tuple[int, int]]:
         """For each removed object, the nearest other object of its label first seen after it was
-        last detected (not itself removed), if any."""
+        last detected (not itself removed, not paired before), if any."""
         gone = set(removed)
         out = []
         for oid in removed:
             old = objects[oid]
             best, best_d = None, math.inf
             for nid, o in objects.items():
-                if nid in gone or o.label != old.label or o.first_seen <= old.last_seen:
+                if nid in gone or nid in self._paired or o.label != old.label \
+                        or o.first_seen <= old.last_seen:
                     continue
                 d = float(np.linalg.norm(o.centroid - old.centroid))
                 if d < best_d:
                     best, best_d = nid, d
             if best is not None:
                 out.append((oid, best))
+                self._paired.add(best)
         return out
 
     def forget(self, ids: Iterable[int]) -> None:
