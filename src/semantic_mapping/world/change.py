@@ -305,12 +305,13 @@ class ChangeDetector:
         self._samples[oid] = (points, s)
         return s
 
-    def observe(self, objects: Dict[int, 'object'], view: DepthView,
-                detected: Iterable[int]) -> Change:
+    def observe(self, objects: Dict[int, 'object'], view: DepthView, detected: Iterable[int],
+                near: Optional[Iterable[int]] = None) -> Change:
         """One frame's evidence for every confirmed static object not in ``detected``; returns
         the :class:`Change` (``removed``: the objects whose run reached the rule; the caller
         takes them out of the map). ``objects``: ID -> MappedObject (their ``change_evidence`` is
-        updated in place)."""
+        updated in place); ``near``: the IDs worth testing (e.g. from a centroid index around
+        the camera), None = all."""
         cfg = self.cfg
         seen = set(detected)
         change = Change(stamp=view.stamp)
@@ -326,8 +327,9 @@ class ChangeDetector:
         ids, samples = [], []
         reach = cfg.change_max_range + 0.5 * cfg.default_max_size
         cam = view.position
-        for oid, obj in objects.items():
-            if oid in seen or obj.dynamic or not obj.confirmed:
+        for oid in (objects if near is None else near):
+            obj = objects.get(oid)
+            if obj is None or oid in seen or obj.dynamic or not obj.confirmed:
                 continue
             if float(np.linalg.norm(obj.centroid - cam)) > reach + 0.5 * float(
                     np.max(obj.box.extent)):

@@ -191,7 +191,11 @@ class WorldModel:
         """Change detection's hook: the frame's view is evidence for the objects it detected
         and against the others it looks through; the removed ones leave the map."""
         detected = {oid for oid in result.assigned if oid is not None}
-        change = self._change.observe(self._objects, view, detected)
+        # candidates: centroids within range of the camera, grown by the default largest
+        # object size (an object missed here only gathers no evidence: never a wrong removal)
+        near, _ = self._index.near(view.position,
+                                   self.cfg.change_max_range + self.cfg.default_max_size)
+        change = self._change.observe(self._objects, view, detected, sorted(near.tolist()))
         if change.removed:
             change.records = [self._snapshot(self._objects[oid]) for oid in change.removed]
             for oid in change.removed:
