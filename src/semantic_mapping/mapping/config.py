@@ -85,6 +85,9 @@ class MappingConfig:
         view_cell: each published ObjectArray carries the frame's depth summary (``view``:
             the nearest valid depth of each ``view_cell`` x ``view_cell`` block of pixels) and
             camera pose, for the world node's change detection; 0 = no view.
+        worker_queue: frames that may wait for the mapping worker; beyond it the oldest
+            waiting one is dropped (``frames_dropped_busy``). More than 1 absorbs a burst
+            (a slow frame, another node on the core) at up to that many frames of latency.
         stats_period: seconds between /diagnostics messages; 0 = off.
         stats_log_every: seconds between timing log lines; 0 = never.
     """
@@ -116,12 +119,15 @@ class MappingConfig:
     cloud: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
     stamp_jump_reset: float = 1.0
     view_cell: int = 8
+    worker_queue: int = 3
     stats_period: float = 1.0
     stats_log_every: float = 30.0
 
     def __post_init__(self) -> None:
         if not self.world_frame:
             raise ValueError('world_frame must not be empty')
+        if self.worker_queue < 1:
+            raise ValueError('worker_queue must be >= 1 frame, got %r' % self.worker_queue)
         if not self.tf_timeout >= 0.0:
             raise ValueError('tf_timeout must be >= 0 seconds, got %r' % self.tf_timeout)
         if not self.tf_cache_time > 0.0:

@@ -11,7 +11,7 @@ Topics (private names; ``launch/mapping.launch`` remaps them):
 Split in three so that the work can be tested and benchmarked without a master:
 :class:`ResettingTfListener` (fills a tf2 buffer; clears it when time jumps backwards),
 :class:`MappingProcessor` (message -> ObjectArray message, tf2 lookup included; no publishers
-or subscribers) and :class:`MappingNode` (subscriber, newest-wins queue of one, worker thread,
+or subscribers) and :class:`MappingNode` (subscriber, bounded newest-wins queue, worker thread,
 publisher, diagnostics).
 """
 
@@ -36,7 +36,7 @@ from semantic_mapping.ros.conversions import (ConversionError, msg_to_frame_skip
                                               object_to_msg, stamp_to_sec, transform_to_matrix,
                                               view_to_msg)
 from semantic_mapping.ros.diagnostics import StatsPublisher
-from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
+from semantic_mapping.ros.worker import RECV_BUFFER, KeyedThrottle, LatestWorker
 from semantic_mapping.timing import StageStats
 from semantic_mapping.types import DetectionFrame
 from semantic_mapping.world.change import DepthView
@@ -381,8 +381,9 @@ def frame_view(frame: DetectionFrame, header: Header, T_world_camera: np.ndarray
 
 
 class MappingNode:
-    """Subscriber, newest-wins queue of one (:class:`~semantic_mapping.ros.worker.LatestWorker`,
-    ``frames_dropped_busy``), publisher and diagnostics around :class:`MappingProcessor`.
+    """Subscriber, newest-wins queue of ``worker_queue`` frames
+    (:class:`~semantic_mapping.ros.worker.LatestWorker`, ``frames_dropped_busy``), publisher and
+    diagnostics around :class:`MappingProcessor`.
 
     Attributes:
         worker: runs :meth:`_handle` on each newest frame; an unexpected error drops the frame
@@ -414,9 +415,10 @@ class MappingNode:
                                    dropped='frames_dropped_busy',
                                    failed='frames_dropped_bad_input', log_error=rospy.logerr,
                                    throttle=self.throttle, prefix=rospy.get_name(),
-                                   name='mapping_worker', describe=_describe)
+                                   name='mapping_worker', describe=_describe,
+                                   depth=cfg.worker_queue)
         self.sub = rospy.Subscriber('~detections', DetectionArray, self._on_detections,
-                                    queue_size=1, buff_size=1 << 24, tcp_nodelay=True)
+                                    queue_size=1, buff_size=RECV_BUFFER, tcp_nodelay=True)
         rospy.loginfo('%s: mapping %s into %r, publishing %s', rospy.get_name(),
                       self.sub.resolved_name, cfg.world_frame, self.pub.resolved_name)
 

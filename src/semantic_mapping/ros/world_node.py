@@ -43,7 +43,7 @@ from visualization_msgs.msg import MarkerArray
 from semantic_mapping.msg import Changes, ObjectArray
 from semantic_mapping.ros import conversions, markers
 from semantic_mapping.ros.diagnostics import StatsPublisher
-from semantic_mapping.ros.worker import KeyedThrottle, LatestWorker
+from semantic_mapping.ros.worker import RECV_BUFFER, KeyedThrottle, LatestWorker
 from semantic_mapping.srv import (CleanUp, CleanUpResponse, GetAllObjects, GetAllObjectsResponse,
                                   LoadMap, LoadMapResponse, QueryObjects, QueryObjectsResponse,
                                   RemoveObjects, RemoveObjectsResponse, SaveMap, SaveMapResponse)
@@ -161,7 +161,7 @@ class WorldNode:
                                    failed='failed_frames', log_error=rospy.logerr,
                                    throttle=self.throttle, prefix=self.name, name='world_update',
                                    describe=lambda msg: 'a frame of %d objects'
-                                   % len(msg.objects))
+                                   % len(msg.objects), depth=cfg.worker_queue)
         self.services = [
             rospy.Service('~remove_objects', RemoveObjects, self._srv_remove),
             rospy.Service('~query_objects', QueryObjects, self._srv_query),
@@ -171,7 +171,7 @@ class WorldNode:
             rospy.Service('~load_map', LoadMap, self._srv_load),
         ]
         self.sub = rospy.Subscriber('~observations', ObjectArray, self._on_objects, queue_size=2,
-                                    buff_size=1 << 24)
+                                    buff_size=RECV_BUFFER)
         self._threads: List[_Periodic] = []
         if cfg.cleanup_period > 0:
             self._threads.append(_Periodic(cfg.cleanup_period, self._clean_up, 'clean-up'))
