@@ -277,3 +277,12 @@ def test_raw_depth_summary_equals_the_decoded_one(shape, cell):
         want = summarize_depth(decode_depth(raw, scale, lo, hi), cell)
         got = summarize_depth(raw, cell, scale, lo, hi)
         np.testing.assert_array_equal(got, want)
+
+
+def test_raw_depth_at_the_largest_value_is_kept():
+    """65535 (65.5 m at millimetres) is valid depth without a max_depth: not the pad value."""
+    raw = np.zeros((8, 8), np.uint16)
+    raw[0, 0] = 65535
+    raw[4:, 4:] = 1000
+    got = summarize_depth(raw, 4, 0.001, 0.1)
+    np.testing.assert_array_equal(got, [[np.float32(65.535), 0.0], [0.0, np.float32(1.0)]])

@@ -167,7 +167,8 @@ class MappingProcessor:
     """DetectionArray -> ObjectArray with ``T_world_camera`` from a tf2 buffer (no ROS graph).
 
     Stages timed into ``stats``: ``convert``, ``tf``, ``project``, ``filter``, ``box``,
-    ``to_msg``, ``view`` (the depth summary, ``view_cell`` > 0) and ``total``; the counters of :data:`COUNTERS` for objects and points.
+    ``to_msg``, ``view`` (the depth summary, ``view_cell`` > 0) and ``total``; the counters
+    of :data:`COUNTERS` for objects and points.
 
     The camera model (pinhole, or the lens distortion of camera_info's D with
     ``cfg.undistort``) is checked whenever the frames' intrinsics change: ``log_camera(text,

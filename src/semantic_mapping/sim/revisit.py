@@ -141,7 +141,8 @@ def _shifted(o: SceneObject, dx: float, dy: float) -> SceneObject:
 
 def _crate(o: SceneObject, gap: float = 0.12, wall: float = 0.04,
            height: float = 1.9) -> Tuple[shapes.Mesh, OrientedBox]:
-    """Four walls around ``o``'s axis-aligned footprint (``gap`` metres from it), ``height`` tall."""
+    """Four walls around ``o``'s axis-aligned footprint (``gap`` metres from it), ``height``
+    tall: the mesh and its box."""
     v = o.mesh.vertices
     lo, hi = v[:, :2].min(axis=0) - gap, v[:, :2].max(axis=0) + gap
     cx, cy = 0.5 * (lo + hi)

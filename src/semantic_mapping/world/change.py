@@ -22,10 +22,10 @@ The rule (:class:`ChangeDetector`, parameters ``change_*`` of
 :class:`~semantic_mapping.world.config.WorldConfig`): in a frame where a confirmed static object
 was not detected, it is *seen through* when at least ``change_min_visible`` of its sampled
 points are visible (SURFACE or THROUGH: in view, in range, with depth, not hidden by something
-nearer) and at least ``change_through_fraction`` of those are THROUGH; its evidence (:class:`Evidence`) counts such
-frames in a row. A frame where it is detected, or where it is in view with at least as many
-SURFACE points as THROUGH ones (it is there, the detector missed it), ends the run. It is removed
-when the run reaches ``change_min_frames`` frames spanning at least ``change_min_seconds``.
+nearer) and at least ``change_through_fraction`` of those are THROUGH; its evidence
+(:class:`Evidence`) counts such frames in a row. A frame where it is detected, or where it is
+in view with at least as many SURFACE points as THROUGH ones (it is there, the detector missed
+it), ends the run. It is removed when the run reaches ``change_min_frames`` frames spanning at least ``change_min_seconds``.
 Occluded, out-of-range, outside and no-depth points are never evidence either way. Dynamic
 classes keep their own rule (``dynamic_timeout``); unconfirmed objects the clean-up rule.
 
@@ -41,6 +41,7 @@ Usage::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
@@ -54,6 +55,7 @@ OUTSIDE, OUT_OF_RANGE, NO_DEPTH, OCCLUDED, SURFACE, THROUGH = 0, 1, 2, 3, 4, 5
 CLASS_NAMES = ('outside', 'out_of_range', 'no_depth', 'occluded', 'surface', 'through')
 
 
+@functools.lru_cache(maxsize=16)
 def _raw_range(depth_scale: float, min_depth: float, max_depth: float) -> Tuple[int, int]:
     """The 16UC1 values whose depth (float32 of value x ``depth_scale``, as
     :func:`semantic_mapping.mapping.depth.decode_depth` computes it) lies in
@@ -97,14 +99,11 @@ def summarize_depth(depth: np.ndarray, cell: int, depth_scale: float = 0.001,
     d = np.asarray(depth)
     if d.dtype == np.uint16:
         lo, hi = _raw_range(depth_scale, min_depth, max_depth)
-        top = np.uint16(65535)
-        m = _block_min(np.where((d >= lo) & (d <= hi), d, top), cell, top)
-        out = (m * float(depth_scale)).astype(np.float32)
-        out[m == top] = 0.0
-        if hi == 65535:                    # 65535 itself valid: told apart by the mask
-            has = _block_min(np.where((d >= lo) & (d <= hi), np.uint8(0), np.uint8(1)),
-                             cell, np.uint8(1)) == 0
-            out[has & (m == top)] = np.float32(65535 * float(depth_scale))
+        # shifted by lo, values below lo wrap around above every valid one (lo >= 1) and values
+        # above hi stay above hi - lo: a block's minimum is valid exactly when it is <= hi - lo
+        m = _block_min(d - np.uint16(lo), cell, np.uint16(65535))
+        out = ((m.astype(np.float64) + lo) * float(depth_scale)).astype(np.float32)
+        out[m > hi - lo] = 0.0
         return out
     if not np.issubdtype(d.dtype, np.floating):
         raise ValueError('depth must be uint16 (raw units) or float (metres), got %s' % d.dtype)
