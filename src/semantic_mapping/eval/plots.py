@@ -99,9 +99,10 @@ def _footprint(box: object, label: str, basis: np.ndarray) -> np.ndarray:
 
 
 def _class_colors(classes: Sequence[str]) -> Dict[str, tuple]:
-    from matplotlib import colormaps
-    cmap = colormaps['tab20']
-    return {c: cmap(i % 20) for i, c in enumerate(classes)}
+    """RGB 0..1 of each class: :func:`semantic_mapping.colours.class_colour`, the colours of
+    RViz and the 3D renders."""
+    from semantic_mapping.colours import class_colour
+    return {c: tuple(float(v) / 255.0 for v in class_colour(str(c))) for c in classes}
 
 
 def _plot_vs_tau(res: EvalResult, series, ylabel: str, title: str, path: str) -> str:
