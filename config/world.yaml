@@ -12,6 +12,7 @@ track_gap: 2.0                # s, a view goes to the object with its track ID s
 fuse_fragments: true          # objects of one label that a single view matches are fused (checks below)
 fuse_requires_contact: true   # ... only when they and the view form one connected piece of dice_cell cells
 keep_apart_coobserved: true   # ... never when they were seen as separate detections in one frame
+fuse_duplicates: true         # clean-up fuses confirmed objects of one label that pass these checks (no view needed)
 cross_label_dice: global      # another label matches by the Dice of the whole clouds (> 2 x thr) | local: dice_mode's
 symmetric_dice: true          # local Dice counts shared cells from both sides (a view around a small object is not it)
 max_size_ratio: 3.0           # a view with > this x the object's cells is not matched by Dice; 0 = off

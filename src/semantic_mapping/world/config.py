@@ -98,6 +98,10 @@ class WorldConfig:
             them stay two even when one view reaches both.
         keep_apart_coobserved: two objects that were seen as separate detections in one
             frame are never fused (the detector told them apart).
+        fuse_duplicates: at clean-up, two confirmed static objects of one label that pass the
+            checks of a fusion (never seen apart in one frame, their union within the size
+            prior, their cells touching with ``fuse_requires_contact``) are fused even though
+            no single view matched both (:mod:`semantic_mapping.world.duplicates`).
         stray_share: the reported cloud and box leave out the pieces of an object's cloud
             that are not connected to the rest (26-connected ``dice_cell`` cells) and hold less
             than this share of its evidence (points weighted by their cell's support); 0 = off.
@@ -153,6 +157,7 @@ class WorldConfig:
     default_max_size: float = 3.0
     fuse_requires_contact: bool = True
     keep_apart_coobserved: bool = True
+    fuse_duplicates: bool = True
     stray_share: float = 0.1
     support_ratio: float = 0.1
     cleaning: CloudFilterConfig = dataclasses.field(

@@ -45,7 +45,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from semantic_mapping.types import ObjectRecord, OrientedBox
-from semantic_mapping.world import reid
+from semantic_mapping.world import duplicates, reid
 from semantic_mapping.world.config import WorldConfig
 from semantic_mapping.world.index import CentroidIndex
 from semantic_mapping.world.objects import STAMP_HISTORY, LabelVote, MappedObject, majority_label
@@ -98,6 +98,8 @@ class WorldModel:
         # a moved centroid makes the tree's queries wider by the move: a quarter of the search
         # radius keeps them cheap
         self._index = CentroidIndex(rebuild_shift=0.25 * self.cfg.search_radius)
+        # the data clock when clean-up last looked for duplicates (fuse_duplicates)
+        self._duplicates_since = -math.inf
 
     # ------------------------------------------------------------------------------ basics
     def __len__(self) -> int:
@@ -470,7 +472,10 @@ class WorldModel:
 
     def clean_up(self, now: Optional[float] = None) -> List[int]:
         """Remove unconfirmed objects first seen more than ``confirm_window`` ago and dynamic
-        objects not seen for ``dynamic_timeout``; returns their IDs (sorted).
+        objects not seen for ``dynamic_timeout``; with ``fuse_duplicates``, fuse the same-label
+        duplicates among the objects seen since the last clean-up
+        (:func:`~semantic_mapping.world.duplicates.duplicate_pairs`; the one seen in more frames
+        absorbs the other). Returns the IDs that left the map (sorted).
 
         Args:
             now: seconds; None = the latest observation stamp (data clock).
@@ -485,7 +490,41 @@ class WorldModel:
                 del self._objects[oid]
             if stale:
                 self._index.remove(stale)
+            if cfg.fuse_duplicates:
+                stale += self._fuse_duplicates()
             return sorted(stale)
+
+    def _fuse_duplicates(self) -> List[int]:
+        """``fuse_duplicates``: the pairs of :func:`~semantic_mapping.world.duplicates.duplicate_pairs`
+        fused (each checked again by :func:`~semantic_mapping.world.reid.fusion_refusal` after
+        the fusions before it), the index following; returns the IDs fused away."""
+        pairs = duplicates.duplicate_pairs(self._objects, self._index, self.cfg,
+                                           self._duplicates_since)
+        self._duplicates_since = self._clock
+        into: Dict[int, int] = {}
+        gone_ids: List[int] = []
+        for a, b in pairs:
+            while a in into:
+                a = into[a]
+            while b in into:
+                b = into[b]
+            if a == b:
+                continue
+            keep, gone = duplicates.keeper(self._objects[a], self._objects[b])
+            if reid.fusion_refusal(keep, gone, self.cfg) is not None:
+                continue
+            keep.absorb(gone, self.cfg)
+            del self._objects[gone.id]
+            into[gone.id] = keep.id
+            gone_ids.append(gone.id)
+            for o in self._objects.values():
+                if gone.id in o.apart:
+                    o.apart = (o.apart - {gone.id}) | ({keep.id} - {o.id})
+        if gone_ids:
+            self._index.remove(gone_ids)
+            kept = {oid for oid in into.values() if oid in self._objects}
+            self._index.update({oid: self._objects[oid].centroid for oid in sorted(kept)}, {})
+        return gone_ids
 
     def clear(self) -> None:
         """Remove every object (IDs still never repeat)."""
@@ -537,5 +576,6 @@ class WorldModel:
                 self._objects[o.id] = o
             self._objects = collections.OrderedDict(sorted(self._objects.items()))
             self._next_id = top + 1
+            self._duplicates_since = -math.inf
             self._rebuild_index()
             return ids
