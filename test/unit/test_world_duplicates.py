@@ -8,7 +8,7 @@ import pytest
 
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import WorldConfig, WorldModel
-from semantic_mapping.world import duplicates
+from semantic_mapping.world import duplicates, reid
 from support import testing
 
 
@@ -104,3 +104,32 @@ def test_three_pieces_become_one():
     n = len(w)
     removed = w.clean_up()
     assert len(w) == 1 and len(removed) == n - 1
+
+
+def test_touching_is_a_cell_or_a_neighbour_in_common():
+    w = two_pieces(WorldConfig(fuse_duplicates=False))
+    seat, back = w._objects[1], w._objects[2]
+    assert duplicates.touching(seat, back) and duplicates.touching(back, seat)
+    w2 = two_pieces(WorldConfig(fuse_duplicates=False),
+                    second=surface([0.0, 0.36, 0.78], (0.45, 0.05, 0.54), seed=1))
+    # 8.5 cm behind the seat: at least one empty 5 cm cell between them
+    assert not duplicates.touching(w2._objects[1], w2._objects[2])
+
+
+def test_a_piece_joined_to_a_small_piece_of_the_other_touches():
+    """A table's top with a leg apart from it (a 10 cm gap); the second object is a large piece
+    below the top's edge (apart from the top and the leg) and a small one just above the top:
+    the largest pieces of the two are not one (the contact check of a fusion through a view
+    refuses), but the two touch."""
+    top = surface([0.0, 0.0, 0.72], (1.4, 0.8, 0.04))
+    leg = surface([0.65, 0.35, 0.3], (0.05, 0.05, 0.6), seed=1)
+    side = surface([0.72, -0.1, 0.25], (0.04, 0.6, 0.4), seed=2)
+    edge = surface([0.2, 0.0, 0.78], (0.06, 0.06, 0.03), seed=3)
+    pieces = dict(first=np.concatenate([top, leg]), second=np.concatenate([side, edge]),
+                  labels=('dining table', 'dining table'))
+    w = two_pieces(WorldConfig(fuse_duplicates=False), **pieces)
+    a, b = w._objects[1], w._objects[2]
+    assert reid.fusion_refusal(a, b, w.cfg) == 'they do not touch'
+    assert duplicates.touching(a, b) and duplicates.refusal(a, b, w.cfg) is None
+    w = two_pieces(WorldConfig(), **pieces)
+    assert w.clean_up() == [2] and len(w) == 1

@@ -496,7 +496,7 @@ class WorldModel:
 
     def _fuse_duplicates(self) -> List[int]:
         """``fuse_duplicates``: the pairs of :func:`~semantic_mapping.world.duplicates.duplicate_pairs`
-        fused (each checked again by :func:`~semantic_mapping.world.reid.fusion_refusal` after
+        fused (each checked again by :func:`~semantic_mapping.world.duplicates.refusal` after
         the fusions before it), the index following; returns the IDs fused away."""
         pairs = duplicates.duplicate_pairs(self._objects, self._index, self.cfg,
                                            self._duplicates_since)
@@ -511,7 +511,7 @@ class WorldModel:
             if a == b:
                 continue
             keep, gone = duplicates.keeper(self._objects[a], self._objects[b])
-            if reid.fusion_refusal(keep, gone, self.cfg) is not None:
+            if duplicates.refusal(keep, gone, self.cfg) is not None:
                 continue
             keep.absorb(gone, self.cfg)
             del self._objects[gone.id]
