@@ -11,7 +11,8 @@ the world node), with the room's pose in the building. No ROS, no bag: the frame
 in the process. Measured: the map's size against the ground truth (objects, confirmed, the
 objects seen in enough frames to be confirmed, how many of those the map holds, same-label
 duplicates), the stored arrays' bytes and the process's resident memory, the world update per
-frame and per object while the map grows, Query (2 m radius) and GetAll in the core and with
+frame and per object while the map grows, the periodic clean-up (which also fuses same-label
+duplicates, ``fuse_duplicates``), Query (2 m radius) and GetAll in the core and with
 the service's response message, and saving and loading the map (``save_map`` / ``load_map`` +
 ``WorldModel.load``). About 3 minutes on the 2-core dev machine.
 """
@@ -84,11 +85,13 @@ def attribute(obj, building) -> int:
     return best
 
 
-def drive(building, world, mcfg):
+def drive(building, world, mcfg, cleanups=None):
     """Map every room; returns (per ground-truth key, the stamps of its accepted observations;
-    per room, world update wall seconds per frame; per frame, (stored before, objects, s))."""
+    per frame, (stored before, objects, world update wall s)). ``cleanups``, a list, gets the
+    wall seconds of each periodic clean-up."""
     accepted = {}
     per_frame = []
+    cleanups = [] if cleanups is None else cleanups
     t0 = 0.0
     next_cleanup = None
     for k, room in enumerate(building.rooms):
@@ -117,7 +120,9 @@ def drive(building, world, mcfg):
                 if oid is not None:
                     accepted.setdefault(key, []).append(stamp)
             if next_cleanup is None or stamp >= next_cleanup:
+                c0 = time.perf_counter()
                 world.clean_up()
+                cleanups.append(time.perf_counter() - c0)
                 next_cleanup = stamp + world.cfg.cleanup_period
         t0 += n / RATE + ROOM_GAP
         print('room %d/%d: %d frames, %d objects in the map' % (k + 1, len(building.rooms), n,
@@ -250,9 +255,12 @@ def main(argv=None) -> None:
     world = WorldModel(WorldConfig())
     rss0 = rss_mib()
     t = time.perf_counter()
-    accepted, per_frame = drive(building, world, MappingConfig())
+    cleanups = []
+    accepted, per_frame = drive(building, world, MappingConfig(), cleanups)
     records.append(record('building: map every room (render, mapping, world)', 's',
                           [time.perf_counter() - t], frames=len(per_frame)))
+    records.append(record('building: clean-up (every %g s of data)' % world.cfg.cleanup_period,
+                          'ms', 1e3 * np.asarray(cleanups), stored=len(world)))
     map_figures(building, world, accepted, records)
     growth_records(per_frame, records)
     records.append(record('building: stored arrays', 'MiB', [world.memory_bytes() / 2.0 ** 20],

@@ -145,6 +145,8 @@ GOALS: List[Goal] = [
          '', '-', unit='objects'),
     Goal('Building: world update per frame, 750+ objects stored', 'bench_building',
          r'^building: world update per frame, 750\+ stored$', None, '', 'world 44 ms per object'),
+    Goal('Building: clean-up every second of data (removals, duplicate fusion)',
+         'bench_building', r'^building: clean-up', None, '', '-'),
     Goal('Building: stored arrays (points and cells) of the whole map', 'bench_building',
          r'^building: stored arrays$', None, '', '-', unit='MiB'),
     Goal('Building: Query (2 m) with the response message', 'bench_building',
