@@ -46,6 +46,7 @@ import numpy as np
 
 from semantic_mapping.types import ObjectRecord, OrientedBox
 from semantic_mapping.world import duplicates, reid
+from semantic_mapping.world.change import Change, ChangeDetector, DepthView
 from semantic_mapping.world.config import WorldConfig
 from semantic_mapping.world.index import CentroidIndex
 from semantic_mapping.world.objects import STAMP_HISTORY, LabelVote, MappedObject, majority_label
@@ -70,6 +71,8 @@ class UpdateResult:
             (``fuse_fragments``); ``assigned`` names the object they went to.
         kept_apart: (ID, ID) pairs that a view matched both of but that were not fused
             (:func:`~semantic_mapping.world.reid.fusion_refusal` says why).
+        change: what change detection did with the frame's view (None: no view, or
+            ``change_detection`` off); its ``removed`` objects have left the map.
     """
 
     assigned: List[Optional[int]] = dataclasses.field(default_factory=list)
@@ -79,6 +82,7 @@ class UpdateResult:
     rejected: List[str] = dataclasses.field(default_factory=list)
     fused: List[int] = dataclasses.field(default_factory=list)
     kept_apart: List[Tuple[int, int]] = dataclasses.field(default_factory=list)
+    change: Optional[Change] = None
 
 
 class WorldModel:
@@ -100,6 +104,8 @@ class WorldModel:
         self._index = CentroidIndex(rebuild_shift=0.25 * self.cfg.search_radius)
         # the data clock when clean-up last looked for duplicates (fuse_duplicates)
         self._duplicates_since = -math.inf
+        # change detection (world.change): evidence of absence; None = off (thesis)
+        self._change = ChangeDetector(self.cfg) if self.cfg.change_detection else None
 
     # ------------------------------------------------------------------------------ basics
     def __len__(self) -> int:
@@ -146,12 +152,16 @@ class WorldModel:
 
     # ------------------------------------------------------------------------------ update
     def update(self, observations: Sequence[ObjectRecord],
-               stamp: Optional[float] = None) -> UpdateResult:
+               stamp: Optional[float] = None, view: Optional[DepthView] = None) -> UpdateResult:
         """Add one frame's observations to the map (Algorithm 2 for each, as one batch).
 
         Args:
             observations: the frame's objects, points (N, 3) metres in ``cfg.frame_id``.
             stamp: the frame's time, seconds; None uses each observation's ``stamp``.
+            view: what the camera saw in the frame; with ``change_detection`` on, the
+                confirmed static objects it did not detect gather evidence of absence and
+                those that reach the rule leave the map (:mod:`~semantic_mapping.world.change`,
+                ``result.change``).
 
         Returns:
             :class:`UpdateResult`. Observations with fewer than ``cleaning.min_points`` finite
@@ -174,7 +184,27 @@ class WorldModel:
             self._insert_new(prepared, targets, alias, result)
             # line 9: the KD-tree follows (the objects that absorbed a fragment moved too)
             self._refresh_index(list(changed) + list(alias.values()), result)
+            # change detection (world.change): after the frame's matches are known
+            if self._change is not None and view is not None:
+                self._observe_view(view, result)
         return result
+
+    def _observe_view(self, view: DepthView, result: UpdateResult) -> None:
+        """Change detection's hook: the frame's view is evidence for the objects it detected
+        and against the others it looks through; the removed ones leave the map."""
+        detected = {oid for oid in result.assigned if oid is not None}
+        # candidates: centroids within range of the camera, grown by the default largest
+        # object size (an object missed here only gathers no evidence: never a wrong removal)
+        near, _ = self._index.near(view.position,
+                                   self.cfg.change_max_range + self.cfg.default_max_size)
+        change = self._change.observe(self._objects, view, detected, sorted(near.tolist()))
+        if change.removed:
+            change.records = [self._snapshot(self._objects[oid]) for oid in change.removed]
+            for oid in change.removed:
+                del self._objects[oid]
+            self._index.remove(change.removed)
+            self._change.forget(change.removed)
+        result.change = change
 
     def _advance_clock(self, stamp: Optional[float],
                        prepared: Sequence[Optional[Observation]]) -> None:
@@ -578,4 +608,6 @@ class WorldModel:
             self._next_id = top + 1
             self._duplicates_since = -math.inf
             self._rebuild_index()
+            if self._change is not None:       # change detection: loaded objects are not new
+                self._change.known(o.id for o in prepared if o.confirmed)
             return ids
