@@ -185,13 +185,19 @@ class WorldMachine(RuleBasedStateMachine):
     @rule(now=st.one_of(st.none(), st.floats(-10.0, 200.0)))
     def clean_up(self, now):
         before = self._step_ids()
-        per_id = {o.id: sum(v.count for v in o.votes.values()) for o in self.model.objects()}
+        objs = self.model.objects()
+        per_id = {o.id: sum(v.count for v in o.votes.values()) for o in objs}
+        # a confirmed static object is never stale: if it left, it was fused into another one
+        # (fuse_duplicates), which took its votes
+        fusable = {o.id for o in objs if o.confirmed and not o.dynamic}
         removed = self.model.clean_up(now)
         after = self._step_ids()
         assert removed == sorted(removed) and set(removed) <= before
         assert after == before - set(removed)
+        fused = set(removed) & fusable
+        assert not fused or self.model.cfg.fuse_duplicates
         self.gone |= set(removed)
-        self.votes -= sum(per_id[i] for i in removed)
+        self.votes -= sum(per_id[i] for i in removed if i not in fused)
         # what clean-up keeps is confirmed or still young, and a dynamic one seen recently
         t = self.model.clock if now is None else now
         cfg = self.model.cfg
