@@ -525,9 +525,10 @@ class WorldModel:
             return sorted(stale)
 
     def _fuse_duplicates(self) -> List[int]:
-        """``fuse_duplicates``: the pairs of :func:`~semantic_mapping.world.duplicates.duplicate_pairs`
-        fused (each checked again by :func:`~semantic_mapping.world.duplicates.refusal` after
-        the fusions before it), the index following; returns the IDs fused away."""
+        """``fuse_duplicates``: the pairs that
+        :func:`~semantic_mapping.world.duplicates.duplicate_pairs` finds fused (each checked
+        again by :func:`~semantic_mapping.world.duplicates.refusal` after the fusions before
+        it), the index following; returns the IDs fused away."""
         pairs = duplicates.duplicate_pairs(self._objects, self._index, self.cfg,
                                            self._duplicates_since)
         self._duplicates_since = self._clock
