@@ -32,6 +32,6 @@ cloud:                    # per-object cleaning (semantic_mapping.cloud.CloudFil
   min_points: 5           # objects with fewer cleaned points are dropped (counted)
 stamp_jump_reset: 1.0     # clear the tf buffer when /tf or frame stamps jump back this much (bag loop)
 view_cell: 8              # ObjectArray.view: nearest depth of each 8x8 pixel block + camera pose (world change detection); 0 = off
-worker_queue: 3           # frames waiting for the worker (oldest dropped beyond): absorbs bursts
+worker_queue: 1           # frames waiting for the worker (oldest dropped beyond); 1 = newest only
 stats_period: 1.0         # /diagnostics period; 0 = off
 stats_log_every: 30.0     # timing log line period; 0 = never

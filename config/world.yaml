@@ -53,7 +53,7 @@ confirm_window: 10.0          # s ... within this window; unconfirmed older ones
 dynamic_labels: [person]      # replaced by their latest observation, not accumulated
 dynamic_timeout: 3.0          # s, dynamic objects unseen this long are removed
 cleanup_period: 1.0           # s, clean-up thread period, 0 = only via ~clean_up
-worker_queue: 3               # frames waiting for the update thread (oldest dropped beyond)
+worker_queue: 1               # frames waiting for the update thread (oldest dropped beyond); 1 = newest only
 # Change detection (issue #16): confirmed static objects the camera looks through leave the map
 change_detection: true        # false = objects stay for ever (thesis); needs mapping view_cell > 0
 change_min_frames: 30         # removed after this many frames in a row seen through, not detected ...

@@ -86,8 +86,9 @@ class MappingConfig:
             the nearest valid depth of each ``view_cell`` x ``view_cell`` block of pixels) and
             camera pose, for the world node's change detection; 0 = no view.
         worker_queue: frames that may wait for the mapping worker; beyond it the oldest
-            waiting one is dropped (``frames_dropped_busy``). More than 1 absorbs a burst
-            (a slow frame, another node on the core) at up to that many frames of latency.
+            waiting one is dropped (``frames_dropped_busy``). More than 1 lets a burst wait
+            (up to that many frames of latency) instead of being dropped; on a 2-core machine
+            shared by the whole graph it mapped fewer frames at 30 Hz than 1 (the default).
         stats_period: seconds between /diagnostics messages; 0 = off.
         stats_log_every: seconds between timing log lines; 0 = never.
     """
@@ -119,7 +120,7 @@ class MappingConfig:
     cloud: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
     stamp_jump_reset: float = 1.0
     view_cell: int = 8
-    worker_queue: int = 3
+    worker_queue: int = 1
     stats_period: float = 1.0
     stats_log_every: float = 30.0
 

@@ -122,11 +122,11 @@ class LatestWorker:
 
     The thread starts in the constructor. Items are handled one at a time in the order they
     were put; at most ``depth`` wait, and putting one more drops the oldest waiting item. With
-    ``depth`` 1 (a queue of one) the worker always takes the newest item, which suits a stage
-    slower than its input on average (the network on a CPU): it skips what it cannot do. A
-    larger ``depth`` absorbs bursts (a slow frame, another process on the core) of a stage
-    that keeps up on average, without dropping, and bounds the added latency to ``depth``
-    items. ``handle`` runs only on the worker thread.
+    ``depth`` 1 (a queue of one, every node's default) the worker always takes the newest item:
+    a stage slower than its input skips what it cannot do. A larger ``depth`` lets a burst
+    wait instead of being dropped, at up to ``depth`` items of added latency; it helps a stage
+    with spare CPU, not one that shares too few cores with the rest of the graph.
+    ``handle`` runs only on the worker thread.
 
     Args:
         handle: called with each item (e.g. a message, or a tuple of the messages of a frame).

@@ -124,8 +124,8 @@ class WorldConfig:
         dynamic_timeout: a dynamic object not seen for this many seconds is removed by
             clean-up.
         worker_queue: frames of observations that may wait for the update thread; beyond it
-            the oldest waiting one is dropped (``dropped``). More than 1 absorbs a burst at up
-            to that many frames of latency.
+            the oldest waiting one is dropped (``dropped``). More than 1 lets a burst wait (up
+            to that many frames of latency) instead of being dropped.
         publish_rate: rate of ``~objects`` (and of ``~markers`` / ``~map_cloud`` while
             subscribed), Hz; 0 = off.
         cleanup_period: period of the clean-up thread, seconds; 0 = only on request.
@@ -185,7 +185,7 @@ class WorldConfig:
     confirm_window: float = 10.0
     dynamic_labels: List[str] = dataclasses.field(default_factory=lambda: ['person'])
     dynamic_timeout: float = 3.0
-    worker_queue: int = 3
+    worker_queue: int = 1
     publish_rate: float = 1.0
     cleanup_period: float = 1.0
     map_dir: str = ''
