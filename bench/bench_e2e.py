@@ -77,24 +77,14 @@ def lab_bag() -> str:
     return bag
 
 
-def kitchen_bag() -> Optional[str]:
-    """The first KITCHEN_FRAMES frames of the shared redkitchen clip as a bag (None without the
-    shared data)."""
+def kitchen_bag(frames: int = KITCHEN_FRAMES) -> Optional[str]:
+    """The first ``frames`` frames of the shared redkitchen clip as a bag (None without the
+    shared data: the ONNX runs are skipped)."""
     folder = shared_path('data', 'redkitchen')
     if not os.path.isdir(folder):
         log('no %s: the ONNX run is skipped' % folder)
         return None
-    return bags.frames_bag(folder, CACHE, KITCHEN_FRAMES, timeout=600)
-
-
-def kitchen_live_bag() -> Optional[str]:
-    """The first KITCHEN_LIVE_FRAMES frames of the shared redkitchen clip as a bag (None without
-    the shared data)."""
-    folder = shared_path('data', 'redkitchen')
-    if not os.path.isdir(folder):
-        log('no %s: the live ONNX run is skipped' % folder)
-        return None
-    return bags.frames_bag(folder, CACHE, KITCHEN_LIVE_FRAMES, timeout=300)
+    return bags.frames_bag(folder, CACHE, frames, timeout=300)
 
 
 def configs(**det: Any):
@@ -354,6 +344,31 @@ def live_config_dir(min_pixels: int) -> str:
     return d
 
 
+def play_and_settle(ros, lis: 'Listener', launch, bag: str, topics: Sequence[str], rate: float,
+                    end_time: float, timeout: float, log_name: str, quiet: float = 2.0):
+    """Reset ``lis``, ``rosbag play --clock -r rate`` ``topics`` of ``bag``, then keep the sim
+    clock going past ``end_time`` (diagnostics and workers run on it) until the world node has
+    taken every frame still on its way. Returns (the play process, its wall seconds, the CPU
+    seconds it used, {node: CPU seconds it used meanwhile})."""
+    from support.session import wait_until_settled
+    lis.reset()
+    cpu0 = node_cpu(launch.pid)
+    t0 = time.monotonic()
+    play = ros.popen(['rosbag', 'play', '--clock', '-q', '--wait-for-subscribers', '-r',
+                      str(rate), bag, '--topics'] + list(topics), log_name=log_name)
+    play_cpu = wait_cpu(play, timeout)
+    t_play = time.monotonic() - t0
+    t_sim = [end_time]
+
+    def poll():
+        t_sim[0] += 0.1
+        lis.tick_clock(t_sim[0])
+        return (lis.objects, lis.counter('/world', 'frames'))
+    wait_until_settled(poll, timeout=20.0, quiet=quiet, interval=0.1)
+    cpu1 = node_cpu(launch.pid)
+    return play, t_play, play_cpu, dict((k, round(cpu1[k] - cpu0.get(k, 0.0), 2)) for k in cpu1)
+
+
 def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
          variants: Sequence[Optional[int]] = (None, MIN_PIXELS_3),
          kitchen: bool = True) -> None:
@@ -363,7 +378,7 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
     (``live ~3 objects per frame: ...``); then, with ``kitchen``, the real network on the real
     clip at 30 Hz (:func:`live_onnx`; its failure is raised after the records so far are
     kept)."""
-    from support.session import RosSession, wait_until_settled
+    from support.session import RosSession
 
     n_color, end_time, topics = bag_frames(bag) if variants else (0, 0.0, [])
     with RosSession() as ros:
@@ -386,24 +401,10 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
                     try:
                         ros.wait_for_nodes(['/detection', '/mapping', '/world'], timeout=120)
                         _wait_subscribed(ros, {'/detection_results': '/mapping', '/objects': '/world'})
-                        lis.reset()
-                        cpu0 = node_cpu(launch.pid)
-                        t0 = time.monotonic()
-                        play = ros.popen(['rosbag', 'play', '--clock', '-q', '--wait-for-subscribers',
-                                          '-r', str(rate), bag, '--topics'] + topics,
-                                         log_name='rosbag_play_%g_%s' % (rate, min_pixels or 'all'))
-                        play_cpu = wait_cpu(play, LAB_SECONDS / rate * 3 + 60)
-                        t_play = time.monotonic() - t0
-                        # keep the sim clock going (diagnostics and workers run on it) until the
-                        # world node has taken every frame that is still on its way
-                        t_sim = [end_time]
-
-                        def poll():
-                            t_sim[0] += 0.1
-                            lis.tick_clock(t_sim[0])
-                            return (lis.objects, lis.counter('/world', 'frames'))
-                        wait_until_settled(poll, timeout=20.0, quiet=2.0, interval=0.1)
-                        cpu1 = node_cpu(launch.pid)
+                        play, t_play, play_cpu, node_cpu_s = play_and_settle(
+                            ros, lis, launch, bag, topics, rate, end_time,
+                            LAB_SECONDS / rate * 3 + 60,
+                            'rosbag_play_%g_%s' % (rate, min_pixels or 'all'))
                         world = lis.counter('/world', 'frames')
                         mapped = lis.objects
                         det_drop = lis.counter('/detection', 'dropped_frames')
@@ -417,8 +418,7 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
                                   'world_frames': world, 'detection_dropped': det_drop,
                                   'mapping_dropped_busy': map_drop, 'world_dropped': world_drop,
                                   'lost_in_queues': lost,
-                                  'node_cpu_s': dict((k, round(cpu1[k] - cpu0.get(k, 0.0), 2))
-                                                     for k in cpu1),
+                                  'node_cpu_s': node_cpu_s,
                                   'rosbag_play_cpu_s': round(play_cpu, 2),
                                   'stage_median_ms': lis.medians()}
                         params['min_pixels'] = min_pixels or 1
@@ -457,12 +457,11 @@ def live(bag: str, records: List[Dict[str, Any]], rates=RATES,
 
 def live_onnx(ros, lis: 'Listener', records: List[Dict[str, Any]]) -> None:
     """The live graph with the real network (default model, CPU) while ``rosbag play -r 1``
-    plays the real clip (:func:`kitchen_live_bag`) at its 30 Hz: the detection node takes the
-    newest frame whenever it is free (the others count as its ``dropped_frames``), so it maps
-    what it can; records the frames detected and mapped per second, the drops, and the lag
+    plays ``KITCHEN_LIVE_FRAMES`` of the real clip (:func:`kitchen_bag`) at its 30 Hz: the
+    detection node takes the newest frame whenever it is free (the others count as its
+    ``dropped_frames``), so it maps what it can; records the frames detected and mapped per second, the drops, and the lag
     growth (does the graph fall behind the camera?). Nothing without the shared clip."""
-    from support.session import wait_until_settled
-    bag = kitchen_live_bag()
+    bag = kitchen_bag(KITCHEN_LIVE_FRAMES)
     if bag is None:
         return
     n_color, end_time, topics = bag_frames(bag)
@@ -474,21 +473,9 @@ def live_onnx(ros, lis: 'Listener', records: List[Dict[str, Any]]) -> None:
         ros.wait_for_nodes(['/detection', '/mapping', '/world'], timeout=120)
         _wait_subscribed(ros, {'/detection_results': '/mapping', '/objects': '/world'})
         time.sleep(3.0)     # margin after the nodes registered (the model loads before that)
-        lis.reset()
-        cpu0 = node_cpu(launch.pid)
-        t0 = time.monotonic()
-        play = ros.popen(['rosbag', 'play', '--clock', '-q', '--wait-for-subscribers', '-r', '1',
-                          bag, '--topics'] + topics, log_name='rosbag_play_onnx')
-        play_cpu = wait_cpu(play, n_color / BAG_HZ * 3 + 60)
-        t_play = time.monotonic() - t0
-        t_sim = [end_time]
-
-        def poll():
-            t_sim[0] += 0.1
-            lis.tick_clock(t_sim[0])
-            return (lis.objects, lis.counter('/world', 'frames'))
-        wait_until_settled(poll, timeout=20.0, quiet=3.0, interval=0.1)
-        cpu1 = node_cpu(launch.pid)
+        _, t_play, play_cpu, node_cpu_s = play_and_settle(
+            ros, lis, launch, bag, topics, 1.0, end_time, n_color / BAG_HZ * 3 + 60,
+            'rosbag_play_onnx', quiet=3.0)
         detected = lis.counter('/detection', 'frames')
         det_drop = lis.counter('/detection', 'dropped_frames')
         world = lis.counter('/world', 'frames')
@@ -497,7 +484,7 @@ def live_onnx(ros, lis: 'Listener', records: List[Dict[str, Any]]) -> None:
                   'played_in_s': round(t_play, 2), 'detected': detected,
                   'detection_dropped': det_drop, 'world_frames': world,
                   'objects_messages': lis.objects,
-                  'node_cpu_s': dict((k, round(cpu1[k] - cpu0.get(k, 0.0), 2)) for k in cpu1),
+                  'node_cpu_s': node_cpu_s,
                   'rosbag_play_cpu_s': round(play_cpu, 2), 'stage_median_ms': lis.medians(),
                   'bag': os.path.basename(bag), 'load_average_1min': round(os.getloadavg()[0], 2)}
         prefix = 'live onnx (default model, CPU), real clip at 30 Hz:'
