@@ -122,8 +122,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         body = body.split('\n', 1)[1] if body.startswith('# ') else body
         body = body.replace('\n## ', '\n#### ').replace(ROOT + os.sep, '')
         intro = ('Shared real clip (7-Scenes redkitchen, frames 0-299), the default model (the '
-                 'float32 export of the shared YOLOv8n-seg int8 model) on the CPU, offline mapper, default configuration, %s; annotation '
-                 '`data/redkitchen/annotations.json`.' % time.strftime('%Y-%m-%d'))
+                 'float32 export of the shared YOLOv8n-seg int8 model) on the CPU, offline mapper, '
+                 'default configuration, %s; annotation `data/redkitchen/annotations.json`.'
+                 % time.strftime('%Y-%m-%d'))
         checks_md = ['#### Plain-sense checks', '', '| check | | detail |', '|---|---|---|'] + [
             '| %s | %s | %s |' % (c.name, 'ok' if c.ok else '**fails**', c.detail) for c in checks]
         objects_md = ['#### Map objects', ''] + object_table(res.predictions)
