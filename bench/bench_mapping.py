@@ -139,7 +139,8 @@ class Case:
         return {'config': self.name, 'source': source, 'detections': self.n_objects,
                 'objects_out': len(self.out.objects),
                 'omp_threads': os.environ.get('OMP_NUM_THREADS'),
-                'pixel_stride': self.cfg.pixel_stride, 'box': self.cfg.box,
+                'pixel_stride': self.cfg.pixel_stride, 'voxel_samples': self.cfg.voxel_samples,
+                'box': self.cfg.box,
                 'voxel_size': self.cfg.cloud.voxel_size,
                 'sor_nb_neighbors': self.cfg.cloud.sor_nb_neighbors,
                 'mask_pixels': int(sum(r.counts.get('mask', 0) for r in self.result.instances)),
@@ -155,17 +156,23 @@ def main(repeat: int = 60, warmup: int = 5) -> None:
         return frame_to_msg(DetectionFrame(STAMP, CAMERA, instances[:n], depth, INTR))
 
     five = message(BASE_OBJECTS)
-    cases = [  # config/mapping.yaml: pixel_stride 2, box minimal
+    sor20 = dataclasses.replace(base.cloud, sor_nb_neighbors=20)
+    cases = [  # config/mapping.yaml: pixel_stride 2, voxel_samples 3, box none, 10 SOR neighbours
         Case('default', base, five, buf, BASE_OBJECTS),
+        Case('box_minimal', dataclasses.replace(base, box='minimal'), five, buf, BASE_OBJECTS),
         Case('box_pca', dataclasses.replace(base, box='pca'), five, buf, BASE_OBJECTS),
-        Case('pixel_stride_1', dataclasses.replace(base, pixel_stride=1), five, buf,
+        Case('sor_nb_neighbors_20', dataclasses.replace(base, cloud=sor20), five, buf,
              BASE_OBJECTS),
-        Case('pixel_stride_1_box_pca', dataclasses.replace(base, pixel_stride=1, box='pca'),
-             five, buf, BASE_OBJECTS),
-        # the neighbour query of SOR is the largest single cost: what 10 neighbours would save
-        Case('sor_nb_neighbors_10', dataclasses.replace(
-            base, cloud=dataclasses.replace(base.cloud, sor_nb_neighbors=10)), five, buf,
-            BASE_OBJECTS),
+        # a fixed stride of 2 for every object, near or far
+        Case('voxel_samples_0', dataclasses.replace(base, voxel_samples=0), five, buf,
+             BASE_OBJECTS),
+        # every pixel (the thesis)
+        Case('pixel_stride_1', dataclasses.replace(base, pixel_stride=1, voxel_samples=0), five,
+             buf, BASE_OBJECTS),
+        # the defaults before issue 15's mapping rules: fixed stride 2, minimal box, 20 SOR
+        # neighbours
+        Case('before_issue15_rules', dataclasses.replace(
+            base, voxel_samples=0, box='minimal', cloud=sor20), five, buf, BASE_OBJECTS),
         # change detection's depth view (ObjectArray.view) left out
         Case('view_off', dataclasses.replace(base, view_cell=0), five, buf, BASE_OBJECTS),
     ]
@@ -186,7 +193,7 @@ def main(repeat: int = 60, warmup: int = 5) -> None:
             records.append(record('stage_%s_%s' % (stage, name), 'ms', [st['median_ms']],
                                   note='median of the stage over the run (per object for '
                                   'project, filter and box)', config=name))
-        if name in ('default', 'pixel_stride_1', 'sor_nb_neighbors_10'):
+        if name in ('default', 'pixel_stride_1', 'before_issue15_rules'):
             for i, r in enumerate(case.result.instances):
                 label = '%d_%s' % (i, instances[i].label.replace(' ', '_'))
                 for stage in STAGES:

@@ -10,6 +10,7 @@ undistort: true           # back-project through camera_info's lens distortion D
 erosion_kernel: 5         # square kernel side (pixels) eroding each mask against depth bleeding; 0/1 = off
 erosion_iterations: 1     # 0 = off
 pixel_stride: 2           # back-project every n-th pixel per direction (1 = all; 2 quarters the work)
+voxel_samples: 3          # coarser stride for near objects: ~this many pixels per voxel edge at the mask's median depth; 0 = always pixel_stride
 exclusive_masks: true     # a pixel in several detections' masks stays only in the smallest (the cup leaves the table's mask)
 background_gap: 0.2       # an empty depth gap this wide behind the object's depth layer: what lies beyond is background, cut; 0 = off
 background_min_share: 0.25  # the object's depth layer: the nearest holding at least this share of the mask's pixels
@@ -22,10 +23,10 @@ support_surroundings: 0.15  # own-surface classes: a single layer continuing thi
 own_surface_classes: [bench, chair, couch, bed, dining table, toilet, laptop, tv]  # their own top/seat is a layer: only a layer below another one is their support
 min_score: 0.0            # skip detections scored below this (NaN/inf scores always)
 max_detections: 100       # map at most this many detections per frame, highest score first; 0 = no limit
-box: minimal              # minimal (Open3D minimal oriented box) | pca | none
+box: none                 # per-frame box: none (the world node fits each map object's box) | minimal (Open3D minimal oriented box) | pca
 cloud:                    # per-object cleaning (semantic_mapping.cloud.CloudFilterConfig)
   voxel_size: 0.03        # voxel downsampling edge (thesis 0.03); 0 = off
-  sor_nb_neighbors: 20    # statistical outlier removal neighbours; 0 = off
+  sor_nb_neighbors: 10    # statistical outlier removal neighbours; 0 = off
   sor_std_ratio: 2.0      # ... outlier beyond mean + ratio * std of the mean neighbour distance
   ror_nb_points: 4        # radius outlier removal: keep points with >= this many others ...; 0 = off
   ror_radius: 0.08        # ... within this radius

@@ -98,7 +98,9 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
 
 
 def config_from_dict(cls: Type[T], values: Mapping[str, Any], where: str = '') -> T:
-    """Build the dataclass ``cls`` from ``values``; missing keys keep their defaults.
+    """Build the dataclass ``cls`` from ``values``; missing keys keep their defaults (also
+    within a nested config given in part: the field's own default, e.g. the mapping's
+    ``cloud`` with its 10 SOR neighbours, not the nested class's).
 
     Raises:
         ConfigError: a key that ``cls`` does not have (with the closest known key), or a value
@@ -116,6 +118,12 @@ def config_from_dict(cls: Type[T], values: Mapping[str, Any], where: str = '') -
             hint = ' (did you mean %r?)' % close[0] if close else ''
             raise ConfigError('unknown parameter %r%s; known: %s'
                               % (name, hint, ', '.join(sorted(fields))))
+        default = fields[key].default_factory  # type: ignore[misc]
+        if isinstance(value, Mapping) and dataclasses.is_dataclass(hints[key]) \
+                and default is not dataclasses.MISSING:
+            # a nested config given in part keeps its field's defaults for the rest (the
+            # mapping's cleaning has 10 SOR neighbours where CloudFilterConfig has 20)
+            value = dict(dataclasses.asdict(default()), **value)
         kwargs[key] = _convert(value, hints[key], name)
     try:
         return cls(**kwargs)  # type: ignore[call-arg]

@@ -40,6 +40,24 @@ def test_defaults_and_overrides():
     assert 'count: 5' in describe(cfg)
 
 
+@dataclasses.dataclass
+class Custom:
+    inner: Inner = dataclasses.field(default_factory=lambda: Inner(size=0.5, enabled=False))
+
+
+def test_a_nested_config_given_in_part_keeps_its_fields_default():
+    # the field's own default (its factory), not the nested class's, fills the missing keys
+    assert config_from_dict(Custom, {'inner': {'size': 0.1}}).inner == Inner(0.1, False)
+    assert config_from_dict(Custom, {}).inner == Inner(0.5, False)
+    assert config_from_dict(Outer, {'inner': {'enabled': False}}).inner == Inner(0.03, False)
+    from semantic_mapping.mapping import MappingConfig
+    from semantic_mapping.world import WorldConfig
+    assert config_from_dict(MappingConfig, {'cloud': {'voxel_size': 0.05}}).cloud \
+        .sor_nb_neighbors == MappingConfig().cloud.sor_nb_neighbors == 10
+    assert config_from_dict(WorldConfig, {'cleaning': {'voxel_size': 0.05}}).cleaning \
+        .min_points == WorldConfig().cleaning.min_points == 10
+
+
 @pytest.mark.parametrize('values,fragment', [
     ({'cuont': 1}, "did you mean 'count'"),
     ({'count': 'many'}, 'count: expected an integer'),

@@ -5,6 +5,7 @@ import os
 import cv2
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from conftest import require_shared
 from semantic_mapping.cloud import CloudFilterConfig
@@ -12,6 +13,7 @@ from semantic_mapping.config import ConfigError, config_from_dict, load_yaml
 from semantic_mapping.geometry import CameraIntrinsics, make_transform
 from semantic_mapping.mapping import (FrameError, MappingConfig, backproject, decode_depth,
                                       erode_mask, map_frame, map_instance, project_masked)
+from semantic_mapping.mapping.pipeline import object_stride
 from semantic_mapping.types import DetectionFrame, Instance
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -143,6 +145,63 @@ def test_projection_follows_the_mask_and_stride():
     np.testing.assert_allclose(full[1], [(202 - INTR.cx) / INTR.fx, (30 - INTR.cy) / INTR.fy, 1])
 
 
+@pytest.mark.parametrize('z, expected', [(1.0, 5), (1.5, 3), (2.5, 2), (4.0, 2), (0.5, 10)])
+def test_object_stride_keeps_voxel_samples_pixels_per_voxel_edge(z, expected):
+    # floor(0.03 m * 500 px / (3 * z)), never finer than pixel_stride (2)
+    cfg = MappingConfig()
+    assert (cfg.voxel_samples, cfg.pixel_stride, cfg.cloud.voxel_size) == (3, 2, 0.03)
+    depth = np.full((200, 300), int(round(z * 1000)), np.uint16)
+    mask = np.ones((200, 300), bool)
+    assert object_stride(depth, mask, INTR, cfg) == expected
+    # metres (32FC1) give the same stride
+    assert object_stride(depth.astype(np.float32) / 1000, mask, INTR, cfg) == expected
+
+
+def test_object_stride_uses_the_median_depth_of_the_mask_and_falls_back():
+    cfg = MappingConfig()
+    depth = np.full((160, 160), 1000, np.uint16)
+    depth[:, 100:] = 4000                    # background beside the object, outside its mask
+    mask = np.zeros((160, 160), bool)
+    mask[:, :100] = True
+    assert object_stride(depth, mask, INTR, cfg) == 5
+    mask[:, 100:120] = True                  # a minority of far pixels: the median holds
+    assert object_stride(depth, mask, INTR, cfg) == 5
+    # a small mask keeps STRIDE_MIN_SAMPLES samples: 40 x 40 px -> stride <= 2.5
+    small = np.zeros((160, 160), bool)
+    small[:40, :40] = True
+    assert object_stride(depth, small, INTR, cfg) == 2
+    small[:64, :64] = True                   # 4096 px: at most stride 4
+    assert object_stride(depth, small, INTR, cfg) == 4
+    # off, no voxel grid, no valid depth, a mask the probe grid misses: pixel_stride
+    assert object_stride(depth, mask, INTR, MappingConfig(voxel_samples=0)) == 2
+    assert object_stride(depth, mask, INTR, MappingConfig(cloud={'voxel_size': 0.0})) == 2
+    assert object_stride(np.zeros_like(depth), mask, INTR, cfg) == 2
+    off_grid = np.ones((160, 160), bool)
+    off_grid[::8, ::8] = False               # no pixel on the every-8th-pixel probe grid
+    assert object_stride(np.full_like(depth, 1000), off_grid, INTR, cfg) == 5
+    assert object_stride(depth, np.zeros((160, 160), bool), INTR, cfg) == 2
+    with pytest.raises(ConfigError):
+        config_from_dict(MappingConfig, {'voxel_samples': -1})
+
+
+def test_near_object_at_a_coarse_stride_keeps_its_voxels():
+    # a 0.6 x 0.4 m plane 1 m away: stride 5 instead of 2 projects ~6x fewer pixels, and the
+    # voxelized cloud covers the same surface as densely (>= 3 pixels reach each voxel edge)
+    depth = np.full((480, 640), 1000, np.uint16)
+    x, y, w, h = 170, 140, 300, 200
+    inst = box_instance(x, y, w, h, label='plane')
+    cloud = CloudFilterConfig(voxel_size=0.03, sor_nb_neighbors=0, ror_nb_points=0,
+                              min_points=1)
+    fine = map_instance(inst, depth, INTR, np.eye(4), MappingConfig(voxel_samples=0,
+                                                                    cloud=cloud, box='none'))
+    coarse = map_instance(inst, depth, INTR, np.eye(4), MappingConfig(cloud=cloud, box='none'))
+    assert fine.counts['projected'] > 5.5 * coarse.counts['projected']
+    a, b = fine.obj.points, coarse.obj.points
+    assert 0.9 * a.shape[0] <= b.shape[0] <= 1.1 * a.shape[0]
+    gap, _ = cKDTree(b).query(a)             # every fine voxel has a coarse one beside it
+    assert gap.max() < 0.03
+
+
 @pytest.mark.parametrize('dtype', [np.uint16, np.float32, np.float64])
 @pytest.mark.parametrize('stride', [1, 2, 3])
 def test_project_masked_equals_decode_then_backproject(dtype, stride):
@@ -215,7 +274,7 @@ def test_outlier_removal_removes_flying_pixels_and_keeps_the_object():
     depth[150:300, 200:400].reshape(-1)[idx[:30]] = 4500
     depth[150:300, 200:400].reshape(-1)[idx[30:]] = 400
     inst = box_instance(200, 150, 200, 150, mask=mask)
-    r = map_instance(inst, depth, INTR, np.eye(4), MappingConfig(erosion_kernel=0))
+    r = map_instance(inst, depth, INTR, np.eye(4), MappingConfig(erosion_kernel=0, box='minimal'))
     z = r.obj.points[:, 2]
     assert np.all((z > 1.45) & (z < 1.56)), (z.min(), z.max())
     ref = map_instance(inst, np.where(depth > 4000, 1500, np.where(depth < 1000, 1500, depth))

@@ -72,6 +72,7 @@ def instance(label_img, ids, label, coarse=0, track_id=1, class_id=0):
 
 def cfg(**kw):
     kw.setdefault('tf_timeout', 0.0)
+    kw.setdefault('box', 'minimal')  # the tests read the per-detection box
     return MappingConfig(**kw)
 
 

@@ -141,7 +141,7 @@ def test_bad_input_drops_the_frame():
 def test_one_message_per_frame_with_every_object_and_counters():
     insts = [instance(50 + 110 * i, 100, 90, 80, label='o%d' % i, track_id=i) for i in range(5)]
     insts.append(instance(600, 10, 1, 1, label='speck'))
-    proc = MappingProcessor(MappingConfig(tf_timeout=0.0), buffer_with(T_WC))
+    proc = MappingProcessor(MappingConfig(tf_timeout=0.0, box='minimal'), buffer_with(T_WC))
     out, result = proc.process(message(insts))
     assert [o.label for o in out.objects] == ['o0', 'o1', 'o2', 'o3', 'o4']
     assert [o.track_id for o in out.objects] == [0, 1, 2, 3, 4]
@@ -153,6 +153,11 @@ def test_one_message_per_frame_with_every_object_and_counters():
         assert cloud_to_points(o.cloud).shape[0] >= 5
     assert {'convert', 'tf', 'project', 'filter', 'box', 'to_msg', 'total'} <= \
         set(proc.stats.summary())
+    # the default: no per-frame box (the world node fits each map object's box)
+    out, _ = MappingProcessor(MappingConfig(tf_timeout=0.0), buffer_with(T_WC)).process(
+        message(insts))
+    assert len(out.objects) == 5
+    assert all(o.box_size.x == o.box_size.y == o.box_size.z == 0.0 for o in out.objects)
 
 
 def test_frame_without_detections_gives_an_empty_array_without_tf():

@@ -10,6 +10,12 @@ from semantic_mapping.cloud import CloudFilterConfig
 
 BOX_MODES = ('minimal', 'pca', 'none')
 
+#: the mapping node's statistical outlier removal neighbours (``cloud.sor_nb_neighbors``): 10
+#: rather than the world's 20 (:class:`~semantic_mapping.cloud.CloudFilterConfig`'s default)
+#: halves the k-nearest query of every detection; the three evaluation maps (simulator exact and
+#: realistic, the real clip) scored the same or better with it
+MAPPING_SOR_NEIGHBOURS = 10
+
 #: COCO classes whose own shape has a large horizontal surface with more of the object above
 #: it (a table's top with what stands on it, a seat with its back, a laptop's base with its
 #: screen, a monitor's foot with the screen): a single horizontal layer in their observation
@@ -42,7 +48,15 @@ class MappingConfig:
             the thesis). A 0.03 m voxel spans 6-17 pixels at 1-3 m (fx ~ 585), so 2 quarters
             projection and voxelization work and loses only voxels that few pixels reached
             (boundaries, thin parts): 6-18 % fewer per object in bench/bench_mapping.py, which
-            later frames fill in the world model; frames ~1.6x faster there.
+            later frames fill in the world model; frames ~1.6x faster there. The finest
+            stride: see ``voxel_samples``.
+        voxel_samples: each detection is back-projected at the coarsest stride (at least
+            ``pixel_stride``) that still puts about this many pixels along a voxel edge
+            (``cloud.voxel_size``) at the depth of its farther half (the median depth of its
+            mask): stride = max(pixel_stride, floor(voxel_size * min(fx, fy) /
+            (voxel_samples * median depth))), so near objects, whose voxels span many pixels,
+            cost no more than far ones (:func:`~semantic_mapping.mapping.pipeline.
+            object_stride`); 0 = always ``pixel_stride``.
         exclusive_masks: a pixel covered by the masks of several detections of one frame
             stays only in the smallest of them
             (:func:`~semantic_mapping.mapping.masks.exclusive_masks`: the cup's pixels leave
@@ -75,9 +89,13 @@ class MappingConfig:
         min_score: detections with a lower score are skipped (counted); NaN/inf scores always.
         max_detections: at most this many detections of one frame are mapped, the
             highest-scored (a runaway detector must not stall the node); 0 = no limit.
-        box: oriented box of each object: ``minimal`` (Open3D's minimal oriented box, thesis
-            4.4), ``pca`` (principal axes, cheaper) or ``none`` (empty box; the world node
-            computes boxes when it merges).
+        box: oriented box of each detection's cloud in the published ObjectArray: ``none``
+            (an empty box, the default: the world node fits the box of every object it holds,
+            DESIGN's world step, and re-identification then checks the class size prior on
+            the detection's points instead of its box's corners; the three evaluation maps
+            came out the same as with ``minimal``), ``minimal`` (Open3D's minimal oriented
+            box, thesis 4.4; for a consumer of the per-frame objects that wants boxes) or
+            ``pca`` (principal axes, cheaper).
         cloud: voxel size, SOR, ROR and min_points (:class:`~semantic_mapping.cloud.CloudFilterConfig`).
         stamp_jump_reset: when the stamps on /tf (per child frame) or of the frames jump back
             by more than this many seconds (a bag loop without simulated time), the tf buffer
@@ -103,6 +121,7 @@ class MappingConfig:
     erosion_kernel: int = 5
     erosion_iterations: int = 1
     pixel_stride: int = 2
+    voxel_samples: int = 3
     exclusive_masks: bool = True
     background_gap: float = 0.2
     background_min_share: float = 0.25
@@ -116,8 +135,9 @@ class MappingConfig:
         default_factory=lambda: list(OWN_SURFACE_CLASSES))
     min_score: float = 0.0
     max_detections: int = 100
-    box: str = 'minimal'
-    cloud: CloudFilterConfig = dataclasses.field(default_factory=CloudFilterConfig)
+    box: str = 'none'
+    cloud: CloudFilterConfig = dataclasses.field(
+        default_factory=lambda: CloudFilterConfig(sor_nb_neighbors=MAPPING_SOR_NEIGHBOURS))
     stamp_jump_reset: float = 1.0
     view_cell: int = 8
     worker_queue: int = 1
@@ -146,6 +166,9 @@ class MappingConfig:
                              % self.view_cell)
         if self.pixel_stride < 1:
             raise ValueError('pixel_stride must be >= 1, got %r' % self.pixel_stride)
+        if self.voxel_samples < 0:
+            raise ValueError('voxel_samples must be >= 0 pixels per voxel edge (0 = always '
+                             'pixel_stride), got %r' % self.voxel_samples)
         if not self.background_gap >= 0.0:
             raise ValueError('background_gap must be >= 0 metres (0 = off), got %r'
                              % self.background_gap)

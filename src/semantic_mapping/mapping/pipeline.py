@@ -141,13 +141,62 @@ def score_refusal(score: float, cfg: MappingConfig) -> str:
 SURROUNDINGS_MIN_PX = 8
 
 
+#: :func:`object_stride` reads the depth of every this many-th mask pixel per direction
+STRIDE_PROBE_PX = 8
+#: :func:`object_stride` leaves a mask at least this many samples (small objects, whose voxels
+#: are mostly boundary voxels that the mask covers in part, keep ``pixel_stride``)
+STRIDE_MIN_SAMPLES = 256
+
+
+def object_stride(depth: np.ndarray, mask: np.ndarray, intr: CameraIntrinsics,
+                  cfg: MappingConfig) -> int:
+    """The pixel stride one detection is back-projected at (``cfg.voxel_samples``).
+
+    The coarsest stride, at least ``cfg.pixel_stride``, that still puts ``cfg.voxel_samples``
+    pixels along a voxel edge at the mask's median depth and leaves the mask at least
+    :data:`STRIDE_MIN_SAMPLES` samples: max(pixel_stride, min(floor(voxel_size * min(fx, fy)
+    / (voxel_samples * median depth)), floor(sqrt(mask pixels / STRIDE_MIN_SAMPLES)))). The
+    median is taken over every :data:`STRIDE_PROBE_PX`-th mask pixel per direction with valid
+    depth (all of them when that grid misses the mask). ``cfg.pixel_stride`` when
+    ``voxel_samples`` or the voxel size is 0 or no mask pixel has valid depth.
+
+    Args:
+        depth: (h, w) uint16 raw or float32 metres, the box's crop of the depth image.
+        mask: (h, w) bool, the pixels to map.
+        intr: colour intrinsics (fx, fy in pixels).
+        cfg: mapping parameters.
+
+    Returns:
+        The stride, pixels (>= 1).
+    """
+    base = int(cfg.pixel_stride)
+    voxel = float(cfg.cloud.voxel_size)
+    if cfg.voxel_samples <= 0 or voxel <= 0.0:
+        return base
+    m = np.asarray(mask, dtype=bool)
+    cap = int(math.floor(math.sqrt(np.count_nonzero(m) / STRIDE_MIN_SAMPLES)))
+    if cap <= base:
+        return base
+    step = STRIDE_PROBE_PX
+    raw = np.asarray(depth)[::step, ::step][m[::step, ::step]]
+    if not raw.size:
+        raw = np.asarray(depth)[m]
+    z = decode_depth(raw, cfg.depth_scale, cfg.min_depth, cfg.max_depth)
+    z = z[np.isfinite(z)]
+    if not z.size:
+        return base
+    f = min(float(intr.fx), float(intr.fy))
+    stride = int(math.floor(voxel * f / (cfg.voxel_samples * float(np.median(z)))))
+    return max(base, min(stride, cap))
+
+
 def surroundings(depth: np.ndarray, box: Tuple[int, int, int, int], mask: np.ndarray,
-                 intr: CameraIntrinsics, T_world_camera: np.ndarray, cfg: MappingConfig
-                 ) -> Tuple[np.ndarray, np.ndarray]:
+                 intr: CameraIntrinsics, T_world_camera: np.ndarray, cfg: MappingConfig,
+                 stride: int = 0) -> Tuple[np.ndarray, np.ndarray]:
     """Heights and weights of the pixels around a mask: those within ``r`` pixels of it
     (square neighbourhood), outside it, ``r`` = max(:data:`SURROUNDINGS_MIN_PX`,
-    ``cfg.support_surroundings`` x the box's shorter side), every ``pixel_stride``-th per
-    direction, with valid depth.
+    ``cfg.support_surroundings`` x the box's shorter side), every ``stride``-th
+    (``cfg.pixel_stride``-th when 0) per direction, with valid depth.
 
     Args:
         depth: (H, W) uint16 raw or float32 metres, registered to the colour image.
@@ -156,6 +205,7 @@ def surroundings(depth: np.ndarray, box: Tuple[int, int, int, int], mask: np.nda
         intr: colour intrinsics.
         T_world_camera: (4, 4) camera (optical frame) -> world.
         cfg: mapping parameters (``support_up``, ``support_surroundings``, depth range).
+        stride: pixels per sample per direction (the object's :func:`object_stride`).
 
     Returns:
         ((M,) float64 heights along ``support_up``, metres; (M,) float64 weights, depth
@@ -168,8 +218,9 @@ def surroundings(depth: np.ndarray, box: Tuple[int, int, int, int], mask: np.nda
     inner = np.zeros((y1 - y0, x1 - x0), np.uint8)
     inner[y - y0:y - y0 + h, x - x0:x - x0 + w] = np.asarray(mask, dtype=bool)
     ring = cv2.dilate(inner, np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > inner
-    pts = project_masked(depth[y0:y1, x0:x1], ring, intr, (x0, y0), cfg.pixel_stride,
-                         cfg.depth_scale, cfg.min_depth, cfg.max_depth)
+    pts = project_masked(depth[y0:y1, x0:x1], ring, intr, (x0, y0),
+                         int(stride) or cfg.pixel_stride, cfg.depth_scale, cfg.min_depth,
+                         cfg.max_depth)
     up = np.asarray(cfg.support_up, dtype=np.float64)
     up /= np.linalg.norm(up)
     z = pts[:, 2].astype(np.float64)
@@ -220,8 +271,10 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
         silhouette = mask
         mask = erode_mask(mask, cfg.erosion_kernel, cfg.erosion_iterations)
         counts['eroded'] = int(np.count_nonzero(mask))
-        pts = project_masked(depth[y:y + h, x:x + w], mask, intr, (x, y), cfg.pixel_stride,
-                             cfg.depth_scale, cfg.min_depth, cfg.max_depth)
+        crop = depth[y:y + h, x:x + w]
+        stride = object_stride(crop, mask, intr, cfg)
+        pts = project_masked(crop, mask, intr, (x, y), stride, cfg.depth_scale, cfg.min_depth,
+                             cfg.max_depth)
         counts['projected'] = int(pts.shape[0])
         z = pts[:, 2]
         pts = transform_points(pts, T_world_camera)
@@ -233,7 +286,7 @@ def map_instance(inst: Instance, depth: np.ndarray, intr: CameraIntrinsics,
             if cfg.support_surroundings > 0.0:
                 def around():
                     return surroundings(depth, (x, y, w, h), silhouette, intr, T_world_camera,
-                                        cfg)
+                                        cfg, stride)
             keep = support_cut(pts, z * z, cfg.support_up, cfg.support_thickness,
                                cfg.support_min_share, cfg.support_min_remaining,
                                inst.label in cfg.own_surface_classes, around)
