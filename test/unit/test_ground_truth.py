@@ -7,10 +7,13 @@ import numpy as np
 import pytest
 
 from semantic_mapping.detection.config import REALISTIC_PRESET, DetectionConfig
-from semantic_mapping.detection.ground_truth import (LOOK_ALIKES, GroundTruthBackend,
-                                                     GroundTruthConfig, coarse_mask,
-                                                     instances_from_mask, misregistration_offset,
-                                                     shift_image)
+from scipy import ndimage
+
+from semantic_mapping.detection.ground_truth import (LOOK_ALIKES, MAX_INSTANCE_VALUE,
+                                                     GroundTruthBackend, GroundTruthConfig,
+                                                     coarse_mask, instance_runs,
+                                                     instances_from_mask, instances_with_values,
+                                                     misregistration_offset, shift_image)
 from semantic_mapping.sim.coco import COCO_NAMES
 from semantic_mapping.sim.simulator import SimConfig, Simulator
 
@@ -48,6 +51,91 @@ def test_instances_from_mask_small_example():
     insts = instances_from_mask(m)
     assert [(i.label, i.box) for i in insts] == [('cup', (0, 4, 1, 1)), ('chair', (2, 1, 3, 2))]
     assert instances_from_mask(m, min_pixels=2)[0].label == 'chair'
+
+
+def _find_objects_reference(m, min_pixels=1):
+    """The earlier implementation: values cleaned to 0 outside the valid range, one
+    ``ndimage.find_objects`` pass for the boxes, each mask the box crop == value."""
+    m = np.asarray(m)
+    if m.dtype != np.int32:
+        m = np.clip(m, -1, MAX_INSTANCE_VALUE + 1).astype(np.int32)
+    m = np.where((m < 0) | (m > MAX_INSTANCE_VALUE), 0, m)
+    vmax = int(m.max())
+    if vmax < 1000:
+        return []
+    boxes = ndimage.find_objects(m, max_label=vmax)
+    out = []
+    for v in sorted(set(np.unique(m).tolist()) - set(range(1000))):
+        ys, xs = boxes[v - 1]
+        mask = m[ys, xs] == v
+        if np.count_nonzero(mask) >= min_pixels:
+            out.append((v, (xs.start, ys.start, xs.stop - xs.start, ys.stop - ys.start), mask))
+    return out
+
+
+def _crafted_instance_images():
+    """Instance images with touching instances, one-pixel ones, instances split in parts,
+    values out of range (negative, below 1000, above the last class), instances on the image
+    edges, one-row and one-column images, and non-int32 dtypes."""
+    rng = np.random.default_rng(5)
+    chair, cup = (56 + 1) * 1000, (41 + 1) * 1000
+    m = np.zeros((30, 40), np.int32)
+    m[2:10, 3:12] = chair + 1
+    m[2:10, 12:20] = chair + 2                  # touches chair 1 on its right
+    m[10:14, 3:20] = cup + 1                    # touches both from below
+    m[0, 0] = cup + 7                           # one pixel in the corner
+    m[29, 39] = cup + 8                         # one pixel in the other corner
+    m[20:22, 0:5] = chair + 3
+    m[25:27, 30:40] = chair + 3                 # the same instance in two parts
+    m[15:18, 25:28] = -5                        # negative
+    m[18:20, 25:28] = 999                       # below the first class
+    m[5, 30:35] = MAX_INSTANCE_VALUE + 1        # above the last
+    m[6, 30:35] = MAX_INSTANCE_VALUE            # the last valid value
+    yield m
+    yield m.astype(np.int64)
+    yield np.where(m < 0, 0, m).astype(np.uint32)
+    yield m[:1]
+    yield m[:, :1]
+    yield np.full((4, 4), cup + 3, np.int32)    # one instance filling the image
+    yield np.zeros((6, 7), np.int32)
+    big = m.astype(np.int64)
+    big[0:3, 35:40] = 2 ** 40                   # far beyond int32
+    yield big
+    for _ in range(30):                         # random overlapping rectangles and noise
+        r = np.zeros((int(rng.integers(1, 50)), int(rng.integers(1, 60))), np.int32)
+        for _ in range(int(rng.integers(0, 12))):
+            v = int(rng.integers(-2, 82)) * 1000 + int(rng.integers(0, 1000))
+            y, x = int(rng.integers(0, r.shape[0])), int(rng.integers(0, r.shape[1]))
+            r[y:y + int(rng.integers(1, 20)), x:x + int(rng.integers(1, 20))] = v
+        noise = rng.random(r.shape) < 0.02
+        r[noise] = rng.integers(1000, 3000, int(noise.sum()))
+        yield r
+
+
+@pytest.mark.parametrize('min_pixels', [1, 2, 5, 40])
+def test_instances_from_runs_equal_the_find_objects_reference(min_pixels):
+    for m in _crafted_instance_images():
+        want = _find_objects_reference(m, min_pixels)
+        got = instances_with_values(m, min_pixels)
+        assert [(v, i.box) for v, i in got] == [(v, b) for v, b, _ in want]
+        for (v, inst), (_, _, mask) in zip(got, want):
+            assert inst.class_id == v // 1000 - 1 and inst.score == 1.0
+            assert inst.mask.dtype == bool
+            np.testing.assert_array_equal(inst.mask, mask)
+
+
+def test_instance_runs_count_pixels_and_boxes():
+    m = np.zeros((4, 5), np.int32)
+    m[1, 1:4] = 2001
+    m[3, 0] = 2001
+    m[0, 4] = 5000
+    m[2, 2] = -3
+    values, pixels, r0, r1, c0, c1 = instance_runs(m)
+    assert values.tolist() == [2001, 5000]
+    assert pixels.tolist() == [4, 1]
+    assert (r0.tolist(), r1.tolist(), c0.tolist(), c1.tolist()) == ([1, 0], [4, 1], [0, 4],
+                                                                     [4, 5])
+    assert [a.size for a in instance_runs(np.full((3, 3), 999, np.int32))] == [0] * 6
 
 
 def test_make_backend_selects_ground_truth():

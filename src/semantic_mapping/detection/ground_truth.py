@@ -76,14 +76,52 @@ def instances_from_mask(instance_mask: np.ndarray, min_pixels: int = 1) -> List[
     return [inst for _, inst in instances_with_values(instance_mask, min_pixels)]
 
 
+def instance_runs(m: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          np.ndarray, np.ndarray]:
+    """Per valid instance value of an (H, W) int32 instance image: its pixel count and bounding
+    box, from the image's horizontal runs (maximal stretches of one value along a row).
+
+    One comparison of every pixel with its left neighbour finds where runs start; the runs of
+    valid values (:data:`INSTANCE_FACTOR` .. :data:`MAX_INSTANCE_VALUE`; anything else is
+    background) are grouped by value, so the cost is one image pass plus a sort of the runs
+    (a few thousand in a 640 x 480 frame), whatever the values.
+
+    Args:
+        m: (H, W) int32 instance image, H, W >= 1.
+    Returns:
+        values (K,) int32 ascending, pixels (K,) int64, and the boxes' row start, row stop,
+        column start, column stop (K,) int64 each (stops exclusive).
+    """
+    h, w = m.shape
+    starts_here = np.empty((h, w), dtype=bool)
+    starts_here[:, 0] = True
+    np.not_equal(m[:, 1:], m[:, :-1], out=starts_here[:, 1:])
+    starts = np.flatnonzero(starts_here)  # flat index of each run's first pixel, row-major
+    lengths = np.diff(np.append(starts, h * w))  # a run never crosses a row: rows start runs
+    values = m.reshape(-1)[starts]
+    valid = np.flatnonzero((values >= INSTANCE_FACTOR) & (values <= MAX_INSTANCE_VALUE))
+    order = valid[np.argsort(values[valid], kind='stable')]
+    values, starts, lengths = values[order], starts[order], lengths[order]
+    if values.size == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return values, empty, empty, empty, empty, empty
+    first = np.flatnonzero(np.r_[True, values[1:] != values[:-1]])
+    rows = starts // w
+    cols = starts - rows * w
+    return (values[first], np.add.reduceat(lengths, first), np.minimum.reduceat(rows, first),
+            np.maximum.reduceat(rows, first) + 1, np.minimum.reduceat(cols, first),
+            np.maximum.reduceat(cols + lengths, first))
+
+
 def instances_with_values(instance_mask: np.ndarray, min_pixels: int = 1
                           ) -> List[Tuple[int, Instance]]:
     """Exact instances of a 32SC1 instance image with their instance values, ordered by value.
 
-    One pass of ``scipy.ndimage.find_objects`` over the image gives every instance's bounding
-    box (the values themselves are the labels); each mask is the box crop compared with its
-    value, so the cost is one image pass plus the boxes' areas. Values that are not valid
-    instance ids (negative, below 1000 or above :data:`MAX_INSTANCE_VALUE`) are background.
+    Every instance's pixel count and bounding box come from the image's horizontal runs
+    (:func:`instance_runs`: one image pass); only the instances with at least ``min_pixels``
+    pixels get a mask, the box crop compared with their value, so the cost is one image pass
+    plus the kept boxes' areas. Values that are not valid instance ids (negative, below 1000
+    or above :data:`MAX_INSTANCE_VALUE`) are background.
 
     Args:
         instance_mask: (H, W) integer, (class_id + 1) * 1000 + index, 0 = background.
@@ -100,30 +138,16 @@ def instances_with_values(instance_mask: np.ndarray, min_pixels: int = 1
     if m.dtype != np.int32:
         if not np.issubdtype(m.dtype, np.integer):
             raise ValueError('instance mask must hold integers, got %s' % m.dtype)
+        # out-of-range values stay out of range (background), valid ones keep their value
         m = np.clip(m, -1, MAX_INSTANCE_VALUE + 1).astype(np.int32)
-    if int(m.min()) < 0:
-        m = np.where(m < 0, 0, m)
-    vmax = int(m.max())
-    if vmax > MAX_INSTANCE_VALUE:
-        m = np.where(m > MAX_INSTANCE_VALUE, 0, m)
-        vmax = int(m.max())
-    if vmax < INSTANCE_FACTOR:
-        return []
-    present = np.zeros(vmax + 1, dtype=bool)
-    present[m] = True  # which values occur (a scatter: cheaper than np.unique's sort)
-    boxes = ndimage.find_objects(m, max_label=vmax)
+    values, pixels, r0, r1, c0, c1 = instance_runs(m)
     out = []
-    for v in np.flatnonzero(present[INSTANCE_FACTOR:]) + INSTANCE_FACTOR:
-        v = int(v)
-        sl = boxes[v - 1]
-        mask = m[sl] == v
-        if min_pixels > 1 and int(np.count_nonzero(mask)) < min_pixels:
-            continue
+    for k in np.flatnonzero(pixels >= min_pixels):
+        v = int(values[k])
+        y0, y1, x0, x1 = int(r0[k]), int(r1[k]), int(c0[k]), int(c1[k])
         cid = v // INSTANCE_FACTOR - 1
-        ys, xs = sl
         out.append((v, Instance(class_id=cid, label=COCO_NAMES[cid], score=1.0,
-                                box=(int(xs.start), int(ys.start), int(xs.stop - xs.start),
-                                     int(ys.stop - ys.start)), mask=mask)))
+                                box=(x0, y0, x1 - x0, y1 - y0), mask=m[y0:y1, x0:x1] == v)))
     return out
 
 
