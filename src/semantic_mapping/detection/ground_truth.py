@@ -93,12 +93,14 @@ def instance_runs(m: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np
         column start, column stop (K,) int64 each (stops exclusive).
     """
     h, w = m.shape
-    starts_here = np.empty((h, w), dtype=bool)
-    starts_here[:, 0] = True
-    np.not_equal(m[:, 1:], m[:, :-1], out=starts_here[:, 1:])
+    flat = m.reshape(-1)
+    starts_here = np.empty(h * w, dtype=bool)
+    starts_here[0] = True
+    np.not_equal(flat[1:], flat[:-1], out=starts_here[1:])  # one contiguous pass
+    starts_here[::w] = True  # every row starts a run, so a run never crosses a row
     starts = np.flatnonzero(starts_here)  # flat index of each run's first pixel, row-major
-    lengths = np.diff(np.append(starts, h * w))  # a run never crosses a row: rows start runs
-    values = m.reshape(-1)[starts]
+    lengths = np.diff(np.append(starts, h * w))
+    values = flat[starts]
     valid = np.flatnonzero((values >= INSTANCE_FACTOR) & (values <= MAX_INSTANCE_VALUE))
     order = valid[np.argsort(values[valid], kind='stable')]
     values, starts, lengths = values[order], starts[order], lengths[order]
