@@ -1,11 +1,13 @@
 """YOLOv8-seg decoder and letterbox on hand-built output tensors whose right answer is known,
 and the model loader's error messages."""
 
+import cv2
 import numpy as np
 import pytest
 
 from semantic_mapping.detection.config import DetectionConfig
-from semantic_mapping.detection.decoder import Letterbox, decode, nms, preprocess
+from semantic_mapping.detection.decoder import (Letterbox, decode, masks_in_boxes, nms,
+                                                preprocess)
 from semantic_mapping.detection.yolo import ModelError, YoloSegmenter, parse_names
 
 NC, NM, IN = 3, 32, 320
@@ -92,6 +94,65 @@ def test_mask_edge_with_fractional_padding():
     full = d.to_instances(['a', 'b', 'c'])[0].full_mask(360, 640)
     rows = np.nonzero(full.any(axis=1))[0]
     assert abs(rows.min() - 100) <= 1 and abs(rows.max() - 259) <= 1
+
+
+def _whole_image_masks(protos, coeffs, xyxy, lb, threshold):
+    """Reference: every mask's logits on the whole prototype grid (float64), upsampled first
+    when the padding is fractional, the letterbox content resized to the image with OpenCV's
+    bilinear resize and cropped to the integer box; also the logits, to tell which pixels lie
+    on the threshold within float32 rounding."""
+    nm, mh, mw = protos.shape
+    h, w = lb.height, lb.width
+    logits = np.tensordot(coeffs.astype(np.float64), protos.astype(np.float64), 1)
+    gain = min(4 * mh / h, 4 * mw / w)
+    pad = (4 * mh - max(round(h * gain), 1)) | (4 * mw - max(round(w * gain), 1))
+    f = 4 // np.gcd(4, pad | pad // 2)
+    if f > 1:
+        logits = np.stack([cv2.resize(m, (mw * f, mh * f), interpolation=cv2.INTER_LINEAR)
+                           for m in logits])
+    ph, pw = logits.shape[1:]
+    g = min(ph / h, pw / w)
+    top, left = round((ph - max(round(h * g), 1)) / 2 - 0.1), round((pw - max(round(w * g), 1))
+                                                                     / 2 - 0.1)
+    content = logits[:, top:top + max(round(h * g), 1), left:left + max(round(w * g), 1)]
+    cut = np.log(threshold / (1.0 - threshold))
+    out = []
+    for m, box in zip(content, xyxy):
+        x0, y0 = (int(np.clip(np.ceil(v), 0, lim)) for v, lim in zip(box[:2], (w, h)))
+        x1, y1 = (int(np.clip(np.ceil(v), lo, lim)) for v, lo, lim in zip(box[2:], (x0, y0),
+                                                                          (w, h)))
+        full = cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR)[y0:y1, x0:x1]
+        out.append(((x0, y0, x1 - x0, y1 - y0), full > cut, full - cut))
+    return out
+
+
+@pytest.mark.parametrize('size', [(480, 640), (360, 640), (640, 480), (500, 333), (100, 100)])
+def test_masks_in_boxes_equal_the_whole_image_resize(size):
+    h, w = size
+    lb = Letterbox.fit(h, w, IN, IN)
+    rng = np.random.default_rng(h * w)
+    # smooth prototypes (a blurred noise field, as a network's), logits of a few units
+    protos = cv2.GaussianBlur(rng.standard_normal((IN // 4, IN // 4, NM)).astype(np.float32),
+                              (0, 0), 3.0).transpose(2, 0, 1) * np.float32(8.0)
+    protos = np.ascontiguousarray(protos)
+    xy = rng.uniform(-20, [w, h], (12, 2))
+    wh = rng.uniform(0, [w, h], (12, 2))
+    xyxy = np.clip(np.concatenate([xy, xy + wh], axis=1), 0, [w, h, w, h]).astype(np.float32)
+    xyxy[0] = (0, 0, w, h)                      # the whole image
+    xyxy[1] = (w - 0.5, h - 0.5, w, h)          # one pixel in the corner
+    xyxy[2] = (10.2, 5.0, 10.2, 30.0)           # no width
+    coeffs = rng.standard_normal((12, NM)).astype(np.float32)
+    boxes, masks = masks_in_boxes(protos, coeffs, xyxy, lb, 0.5)
+    want = _whole_image_masks(protos, coeffs, xyxy, lb, 0.5)
+    assert len(masks) == len(want) == 12
+    for box, mask, (wbox, wmask, margin) in zip(boxes, masks, want):
+        assert tuple(int(v) for v in box) == wbox
+        assert mask.shape == wmask.shape and mask.dtype == bool
+        # equal except where the logit is on the threshold to float32 rounding
+        differ = mask != wmask
+        assert not (differ & (np.abs(margin) > 1e-4)).any()
+        assert np.count_nonzero(differ) <= max(mask.size // 10000, 1)
+    assert masks[2].shape == (25, 0)
 
 
 def test_class_aware_nms_and_max_det():

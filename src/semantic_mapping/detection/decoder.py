@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import List, Optional, Sequence, Tuple
+from typing import List, NamedTuple, Optional, Sequence, Tuple
 
 import cv2
 import numpy as np
@@ -189,32 +189,56 @@ def _linear_taps(n_out: int, n_in: int, start: int, stop: int
     return i0, i1, (src - i0).astype(np.float32)
 
 
-def _taps_matrix(n_out: int, n_in: int, start: int, stop: int) -> Tuple[np.ndarray, int]:
-    """The (stop - start, span) float32 bilinear weights of output samples start..stop-1 over
-    the source samples lo..lo+span-1, and lo."""
-    i0, i1, w = _linear_taps(n_out, n_in, start, stop)
-    lo = int(i0.min())
-    W = np.zeros((stop - start, int(i1.max()) + 1 - lo), dtype=np.float32)
-    r = np.arange(stop - start)
-    np.add.at(W, (r, i0 - lo), 1 - w)
-    np.add.at(W, (r, i1 - lo), w)
-    return W, lo
+class _RegionTaps(NamedTuple):
+    """The bilinear taps of the output rows r0..r1-1 and columns c0..c1-1 of a resize,
+    relative to the source window ``ylo:yhi, xlo:xhi`` they read: (R,) and (C,) int64 first
+    and second source row / column, (R,) and (C,) float32 weights of the second."""
+
+    y0: np.ndarray
+    y1: np.ndarray
+    wy: np.ndarray
+    x0: np.ndarray
+    x1: np.ndarray
+    wx: np.ndarray
+    ylo: int
+    yhi: int
+    xlo: int
+    xhi: int
 
 
-def _resize_region(img: np.ndarray, out_h: int, out_w: int, r0: int, r1: int, c0: int,
-                   c1: int) -> np.ndarray:
-    """Rows r0..r1-1, columns c0..c1-1 of the bilinear resize of the (h, w) ``img`` to
-    (out_h, out_w), computed only there, as two small matrix products
-    (row weights @ source @ column weights)."""
-    Wy, ylo = _taps_matrix(out_h, img.shape[0], r0, r1)
-    Wx, xlo = _taps_matrix(out_w, img.shape[1], c0, c1)
-    sub = img[ylo:ylo + Wy.shape[1], xlo:xlo + Wx.shape[1]]
-    return (Wy @ sub) @ Wx.T
+def _region_taps(out_h: int, out_w: int, in_h: int, in_w: int, r0: int, r1: int, c0: int,
+                 c1: int) -> _RegionTaps:
+    """The taps of rows r0..r1-1, columns c0..c1-1 of the bilinear resize of an (in_h, in_w)
+    image to (out_h, out_w) (``align_corners=False``) and the source window they read."""
+    y0, y1, wy = _linear_taps(out_h, in_h, r0, r1)
+    x0, x1, wx = _linear_taps(out_w, in_w, c0, c1)
+    # the taps are non-decreasing: the window runs from the first tap to the last
+    ylo, xlo = int(y0[0]), int(x0[0])
+    return _RegionTaps(y0 - ylo, y1 - ylo, wy, x0 - xlo, x1 - xlo, wx, ylo, int(y1[-1]) + 1,
+                       xlo, int(x1[-1]) + 1)
+
+
+def _blend(win: np.ndarray, taps: _RegionTaps) -> np.ndarray:
+    """The (R, C) float32 resized region of the (yhi - ylo, xhi - xlo) float32 source window
+    ``win``: each output row blends its two source rows, then each output column its two
+    source columns (elementwise; rows first, as the separable resize)."""
+    wy = taps.wy[:, None]
+    rows = win[taps.y0] * (np.float32(1.0) - wy)
+    rows += win[taps.y1] * wy
+    out = rows[:, taps.x0] * (np.float32(1.0) - taps.wx)
+    out += rows[:, taps.x1] * taps.wx
+    return out
 
 
 def masks_in_boxes(protos: np.ndarray, coeffs: np.ndarray, xyxy: np.ndarray, lb: Letterbox,
                    threshold: float = 0.5) -> Tuple[np.ndarray, List[np.ndarray]]:
     """Instance masks at the original resolution, each cropped to its box.
+
+    A mask's logits (coefficients . prototypes) are made only on the prototype samples its
+    box's bilinear taps read, and resized only inside the box (:func:`_blend`), so the
+    cost scales with box area; the arithmetic is elementwise numpy (no BLAS call, whose
+    threads would spin on the other cores). Equal to the whole-image path (logits of every
+    prototype pixel, resized to the image, cropped) to float32 rounding.
 
     Args:
         protos: (nm, mh, mw) float32 prototypes.
@@ -234,21 +258,18 @@ def masks_in_boxes(protos: np.ndarray, coeffs: np.ndarray, xyxy: np.ndarray, lb:
     masks: List[np.ndarray] = []
     if n == 0:
         return boxes, masks
-    logits = (coeffs.astype(np.float32) @ protos.reshape(nm, -1)).reshape(n, mh, mw)
+    protos = protos.astype(np.float32, copy=False)
+    coeffs = coeffs.astype(np.float32)
     # Upsample first when the letterbox padding is not a whole number of prototype pixels
     # (the factor 1, 2 or 4 that makes it whole), as Ultralytics.
     gain = min(4 * mh / h, 4 * mw / w)
     pad = (4 * mh - max(round(h * gain), 1)) | (4 * mw - max(round(w * gain), 1))
     f = 4 // math.gcd(4, pad | pad // 2)
-    if f > 1:
-        logits = np.stack([cv2.resize(m, (mw * f, mh * f), interpolation=cv2.INTER_LINEAR)
-                           for m in logits])
-    ph, pw = logits.shape[1:]
+    ph, pw = mh * f, mw * f
     g = min(ph / h, pw / w)
     pad_w, pad_h = (pw - max(round(w * g), 1)) / 2, (ph - max(round(h * g), 1)) / 2
     top, left = round(pad_h - 0.1), round(pad_w - 0.1)
     bottom, right = top + max(round(h * g), 1), left + max(round(w * g), 1)
-    content = logits[:, top:bottom, left:right]
     t = float(threshold)
     cut = np.float32(math.log(t / (1.0 - t))) if 0.0 < t < 1.0 else np.float32(
         -np.inf if t <= 0.0 else np.inf)
@@ -265,7 +286,18 @@ def masks_in_boxes(protos: np.ndarray, coeffs: np.ndarray, xyxy: np.ndarray, lb:
         if c1 <= c0 or r1 <= r0:
             masks.append(np.zeros((r1 - r0, c1 - c0), dtype=bool))
             continue
-        masks.append(_resize_region(content[i], h, w, r0, r1, c0, c1) > cut)
+        taps = _region_taps(h, w, bottom - top, right - left, r0, r1, c0, c1)
+        if f == 1:
+            # the logits of the prototype samples the taps read (the content starts at
+            # top, left of the prototypes)
+            win = np.einsum('k,kyx->yx', coeffs[i],
+                            protos[:, top + taps.ylo:top + taps.yhi,
+                                   left + taps.xlo:left + taps.xhi])
+        else:
+            full = cv2.resize(np.einsum('k,kyx->yx', coeffs[i], protos), (pw, ph),
+                              interpolation=cv2.INTER_LINEAR)
+            win = full[top + taps.ylo:top + taps.yhi, left + taps.xlo:left + taps.xhi]
+        masks.append(_blend(win, taps) > cut)
     return boxes, masks
 
 
