@@ -44,6 +44,23 @@ def test_preprocess_pads_grey_and_scales():
     assert blob[0, :, 160, 160] == pytest.approx([1.0, 0.0, 0.0])  # RGB order kept
 
 
+@pytest.mark.parametrize('h,w', [(480, 640), (640, 480), (IN, IN), (101, 333), (333, 101)])
+def test_preprocess_equals_the_plain_letterbox(h, w):
+    rng = np.random.default_rng(h + w)
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    lb = Letterbox.fit(h, w, IN, IN)
+    img = cv2.resize(rgb, (lb.new_w, lb.new_h), interpolation=cv2.INTER_LINEAR)
+    want = np.full((1, 3, IN, IN), 114 / 255.0, np.float32)
+    want[0, :, lb.top:lb.top + lb.new_h, lb.left:lb.left + lb.new_w] = (
+        np.moveaxis(img, 2, 0).astype(np.float32) * np.float32(1.0 / 255.0))
+    buf = np.full((1, 3, IN, IN), np.nan, np.float32)  # every value must be written
+    np.testing.assert_array_equal(preprocess(rgb, lb, buf), want)
+    # a strided view (every other column of a wider image) gives the same input
+    wide = np.zeros((h, 2 * w, 3), np.uint8)
+    wide[:, ::2] = rgb
+    np.testing.assert_array_equal(preprocess(wide[:, ::2], lb), want)
+
+
 @pytest.mark.parametrize('h,w,expect', [
     (480, 640, (256.0, 208.0, 384.0, 272.0)),   # gain 0.5, pad y 40
     (640, 480, (176.0, 288.0, 304.0, 352.0)),   # gain 0.5, pad x 40

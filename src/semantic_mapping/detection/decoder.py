@@ -97,9 +97,17 @@ def preprocess(rgb: np.ndarray, lb: Letterbox, out: Optional[np.ndarray] = None)
         img = rgb
     if out is None:
         out = np.empty((1, 3, lb.in_h, lb.in_w), dtype=np.float32)
-    out.fill(PAD_VALUE / 255.0)
-    content = out[0, :, lb.top:lb.top + lb.new_h, lb.left:lb.left + lb.new_w]
-    np.multiply(np.moveaxis(img, 2, 0), np.float32(1.0 / 255.0), out=content, casting='unsafe')
+    t, b, l, r = lb.top, lb.top + lb.new_h, lb.left, lb.left + lb.new_w
+    pad = PAD_VALUE / 255.0
+    out[0, :, :t] = pad  # the padding only: the content is written below
+    out[0, :, b:] = pad
+    out[0, :, t:b, :l] = pad
+    out[0, :, t:b, r:] = pad
+    if not img.flags.c_contiguous:
+        img = np.ascontiguousarray(img)
+    # one contiguous plane per channel (cv2.split) scales faster than a strided HWC -> CHW read
+    for c, plane in enumerate(cv2.split(img)):
+        np.multiply(plane, np.float32(1.0 / 255.0), out=out[0, c, t:b, l:r], casting='unsafe')
     return out
 
 
