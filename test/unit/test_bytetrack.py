@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from semantic_mapping.detection.bytetrack import (ByteTracker, KalmanFilterXYAH, iou_matrix,
-                                                  linear_assignment, solve_spd, tlwh_to_xyah)
+                                                  linear_assignment, solve_spd, tlwh_to_xyah,
+                                                  tlwh_to_xyah_batch)
 from semantic_mapping.detection.config import TrackerConfig
 from semantic_mapping.types import Instance
 
@@ -41,6 +42,18 @@ def test_kalman_follows_constant_velocity():
     m, _ = kf.predict(mean[None], cov[None])
     assert m[0, 0] == pytest.approx(10 + 5.0 * 15, abs=1.0)  # centre x after one more step
     assert m[0, 4] == pytest.approx(5.0, abs=0.3)
+
+
+def test_batched_measurements_equal_the_single_ones():
+    rng = np.random.default_rng(3)
+    boxes = np.concatenate([rng.integers(-50, 700, (40, 2)), rng.integers(0, 500, (40, 2))], 1)
+    boxes[:3, 3] = 0                                # no height: clamped, aspect stays finite
+    boxes[3] = (0, 0, 1, 1)
+    got = tlwh_to_xyah_batch(boxes)
+    want = np.array([tlwh_to_xyah(b) for b in boxes])
+    assert got.dtype == np.float64 and got.shape == (40, 4)
+    np.testing.assert_array_equal(got, want)
+    assert tlwh_to_xyah_batch(np.zeros((0, 4))).shape == (0, 4)
 
 
 def test_solve_spd_matches_lapack():

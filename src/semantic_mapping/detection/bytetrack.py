@@ -134,6 +134,15 @@ def tlwh_to_xyah(tlwh: np.ndarray) -> np.ndarray:
     return np.array([x + w / 2, y + h / 2, w / h, h])
 
 
+def tlwh_to_xyah_batch(tlwh: np.ndarray) -> np.ndarray:
+    """(N, 4) boxes x, y, w, h in pixels -> (N, 4) float64 measurements, row for row what
+    :func:`tlwh_to_xyah` gives (the same float64 operations, vectorized)."""
+    tlwh = np.asarray(tlwh, dtype=np.float64).reshape(-1, 4)
+    x, y, w = tlwh[:, 0], tlwh[:, 1], tlwh[:, 2]
+    h = np.maximum(tlwh[:, 3], 1e-6)
+    return np.stack([x + w / 2, y + h / 2, w / h, h], axis=1)
+
+
 def xyah_to_xyxy(m: np.ndarray) -> np.ndarray:
     """(..., >=4) Kalman means -> (..., 4) x1, y1, x2, y2."""
     cx, cy, a, h = m[..., 0], m[..., 1], m[..., 2], m[..., 3]
@@ -249,8 +258,8 @@ class ByteTracker:
     def _distance(self, tracks: Sequence[Track], dets: Sequence[_Det], fuse: bool) -> np.ndarray:
         if not tracks or not dets:
             return np.zeros((len(tracks), len(dets)))
-        iou = iou_matrix(xyah_to_xyxy(np.stack([t.mean for t in tracks])),
-                         np.stack([d.xyxy for d in dets]))
+        iou = iou_matrix(xyah_to_xyxy(np.array([t.mean for t in tracks])),
+                         np.array([d.xyxy for d in dets]))
         if fuse:
             iou = iou * np.array([d.score for d in dets])[None, :]
         cost = 1.0 - iou
@@ -263,8 +272,8 @@ class ByteTracker:
     def _predict(self, tracks: Sequence[Track]) -> None:
         if not tracks:
             return
-        means = np.stack([t.mean for t in tracks])
-        covs = np.stack([t.cov for t in tracks])
+        means = np.array([t.mean for t in tracks])
+        covs = np.array([t.cov for t in tracks])
         for t, m in zip(tracks, means):
             if t.state != TRACKED:
                 m[7] = 0.0  # a lost track keeps its size
@@ -276,10 +285,9 @@ class ByteTracker:
         """Correct the matched tracks with their detections (one batched Kalman update)."""
         if not pairs:
             return
-        z = np.stack([tlwh_to_xyah(np.asarray(d.instance.box, dtype=np.float64))
-                      for _, d in pairs])
-        means, covs = self.kf.update(np.stack([t.mean for t, _ in pairs]),
-                                     np.stack([t.cov for t, _ in pairs]), z)
+        z = tlwh_to_xyah_batch(np.array([d.instance.box for _, d in pairs], dtype=np.float64))
+        means, covs = self.kf.update(np.array([t.mean for t, _ in pairs]),
+                                     np.array([t.cov for t, _ in pairs]), z)
         for (t, d), m, c, rf in zip(pairs, means, covs, refind):
             t.mean, t.cov = m, c
             t.instance = d.instance
@@ -385,8 +393,8 @@ class ByteTracker:
         ``class_aware``): keep the longer-lived one."""
         if not self.tracked or not self.lost:
             return
-        iou = iou_matrix(xyah_to_xyxy(np.stack([t.mean for t in self.tracked])),
-                         xyah_to_xyxy(np.stack([t.mean for t in self.lost])))
+        iou = iou_matrix(xyah_to_xyxy(np.array([t.mean for t in self.tracked])),
+                         xyah_to_xyxy(np.array([t.mean for t in self.lost])))
         drop_t, drop_l = set(), set()
         for i, j in zip(*np.nonzero(iou > 0.85)):
             a, b = self.tracked[i], self.lost[j]
