@@ -259,7 +259,7 @@ def masks_in_boxes(protos: np.ndarray, coeffs: np.ndarray, xyxy: np.ndarray, lb:
         (N, 4) int64 integer boxes x, y, w, h and N (h, w) bool masks (Ultralytics'
         ``process_mask_native`` restricted to each box).
     """
-    nm, mh, mw = protos.shape
+    _, mh, mw = protos.shape
     n = coeffs.shape[0]
     h, w = lb.height, lb.width
     boxes = np.zeros((n, 4), dtype=np.int64)
