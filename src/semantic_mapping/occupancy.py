@@ -14,7 +14,7 @@ non-finite points, are dropped.
 
 from __future__ import annotations
 
-from typing import Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.sparse
@@ -97,15 +97,25 @@ def point_keys(points: np.ndarray, cell: float) -> np.ndarray:
         packable range (valid keys are >= 0).
     """
     cell = _check_cell(cell)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pts = np.asarray(points).reshape(-1, 3)
     if pts.shape[0] == 0:
         return np.zeros(0, dtype=np.int64)
     with np.errstate(invalid='ignore'):
-        idx = np.floor(pts / cell)
+        idx = np.floor(np.divide(pts, cell, dtype=np.float64))
+        # the max of |idx| is NaN when any row is non-finite, and NaN < x is False
+        if float(np.abs(idx).max()) < _OFFSET:      # every row finite and packable
+            return _pack_floats(idx)
         ok = np.all(np.isfinite(idx), axis=1) & np.all(np.abs(idx) < _OFFSET, axis=1)
     out = np.full(pts.shape[0], -1, dtype=np.int64)
     out[ok] = pack_indices(idx[ok].astype(np.int64))
     return out
+
+
+def _pack_floats(idx: np.ndarray) -> np.ndarray:
+    """:func:`pack_indices` of (M, 3) float64 whole-number cell indices, each in
+    [-2**20, 2**20)."""
+    u = (idx + _OFFSET).astype(np.int64)
+    return (u[:, 0] << (2 * _BITS)) | (u[:, 1] << _BITS) | u[:, 2]
 
 
 def _dilate_slow(k: np.ndarray, radius: int) -> np.ndarray:
@@ -119,12 +129,50 @@ def _dilate_slow(k: np.ndarray, radius: int) -> np.ndarray:
     return np.unique(pack_indices(idx))
 
 
+#: :func:`dilate_keys` dilates in a dense boolean grid over the keys' bounding box (grown by
+#: the radius) when the box has at most this many cells per key and cell of radius (plus
+#: :data:`_DENSE_BASE`), else by sorting shifted copies (whose cost grows with the radius);
+#: both give the same keys.
+_DENSE_PER_KEY = 12
+_DENSE_BASE = 8192
+
+
+def _dilate_dense(x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                  radius: int) -> Optional[np.ndarray]:
+    """:func:`dilate_keys` of the cells with (M,) int64 packed fields ``x``, ``y``, ``z`` (all
+    neighbours packable) in a boolean grid over their bounding box; None when the box is too
+    large for the number of keys and the radius (:data:`_DENSE_PER_KEY`)."""
+    lo = (int(x.min()) - radius, int(y.min()) - radius, int(z.min()) - radius)
+    shape = (int(x.max()) + radius - lo[0] + 1, int(y.max()) + radius - lo[1] + 1,
+             int(z.max()) + radius - lo[2] + 1)
+    if shape[0] * shape[1] * shape[2] > _DENSE_PER_KEY * radius * x.size + _DENSE_BASE:
+        return None
+    grid = np.zeros(shape, dtype=bool)
+    grid[x - lo[0], y - lo[1], z - lo[2]] = True
+    for axis in range(3):
+        src = grid.copy()
+        for d in range(1, radius + 1):
+            a = [slice(None)] * 3
+            b = [slice(None)] * 3
+            a[axis], b[axis] = slice(d, None), slice(None, -d)
+            grid[tuple(a)] |= src[tuple(b)]
+            grid[tuple(b)] |= src[tuple(a)]
+    # every cell's key; a boolean mask takes them in C order: ascending (x, y, z), which is
+    # ascending key order
+    kx = np.arange(lo[0], lo[0] + shape[0], dtype=np.int64) << (2 * _BITS)
+    ky = np.arange(lo[1], lo[1] + shape[1], dtype=np.int64) << _BITS
+    kz = np.arange(lo[2], lo[2] + shape[2], dtype=np.int64)
+    return ((kx[:, None] | ky[None, :])[:, :, None] | kz[None, None, :])[grid]
+
+
 def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
     """Sorted unique keys of every cell within ``radius`` cells (Chebyshev) of ``keys``.
 
-    The cube is dilated one axis at a time (3 x (2r+1) shifted copies instead of (2r+1)^3),
-    adding the offsets to the packed keys directly; cells within ``radius`` of the edge of the
-    packable range take the exact, slower path (cells beyond the range are left out).
+    Cells of a compact set (a bounding box of few cells per key, :data:`_DENSE_PER_KEY`) are
+    dilated in a dense boolean grid; others one axis at a time (3 x (2r+1) shifted copies
+    instead of (2r+1)^3), adding the offsets to the packed keys directly; cells within
+    ``radius`` of the edge of the packable range take the exact, slower path (cells beyond the
+    range are left out). All three give the same keys.
     """
     k = np.asarray(keys, dtype=np.int64).reshape(-1)
     if k.size == 0 or radius <= 0:
@@ -137,6 +185,9 @@ def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
     if (int(out[0]) >> (2 * _BITS)) < lo or (int(out[-1]) >> (2 * _BITS)) > hi \
             or int(y.min()) < lo or int(y.max()) > hi or int(z.min()) < lo or int(z.max()) > hi:
         return _dilate_slow(out, radius)
+    dense = _dilate_dense(out >> (2 * _BITS), y, z, radius)
+    if dense is not None:
+        return dense
     for shift in (0, _BITS, 2 * _BITS):
         # 2r+1 sorted runs: the stable sort (timsort) merges them; then the repeats go
         a = np.concatenate([out + (d << shift) for d in range(-radius, radius + 1)])
@@ -168,7 +219,8 @@ def voxel_keys(points: np.ndarray, cell: float) -> np.ndarray:
     Returns:
         (K,) int64, sorted unique cell keys (K <= N; empty for an empty cloud).
     """
-    return np.unique(pack_indices(voxel_indices(points, cell)))
+    k = point_keys(points, cell)
+    return np.unique(k[k >= 0])
 
 
 def cell_centers(keys: np.ndarray, cell: float) -> np.ndarray:

@@ -136,6 +136,42 @@ def test_dilate_keys_is_the_cube_neighbourhood_also_at_the_range_edge(radius):
         assert got == _dilate_brute(keys, radius)
 
 
+@pytest.mark.parametrize('radius', [1, 2, 3])
+def test_dilate_keys_dense_grid_and_sorted_copies_agree(radius, monkeypatch):
+    """Compact sets take the dense grid, sparse ones the sorted shifted copies: both paths give
+    the same keys on sets of every spread (one forced off at a time)."""
+    rng = np.random.default_rng(10 + radius)
+    for spread in (1, 3, 10, 40):
+        idx = rng.integers(-spread, spread, (int(rng.integers(1, 300)), 3)) + [500, -70, 3]
+        keys = np.unique(occ.pack_indices(idx))
+        monkeypatch.setattr(occ, '_DENSE_BASE', 1 << 40)       # always the grid
+        dense = occ.dilate_keys(keys, radius)
+        monkeypatch.setattr(occ, '_DENSE_BASE', -(1 << 40))    # never the grid
+        sort = occ.dilate_keys(keys, radius)
+        assert dense.dtype == sort.dtype == np.int64
+        np.testing.assert_array_equal(dense, sort)
+        if spread <= 3:
+            got = sorted(tuple(r) for r in occ.unpack_keys(dense).tolist())
+            assert got == _dilate_brute(keys, radius)
+
+
+def test_point_and_voxel_keys_mark_non_finite_and_far_rows():
+    """The fast path (every row finite and packable) and the row-by-row one give the same
+    keys: a NaN, an infinite or an unpackable row gets -1 and leaves voxel_keys."""
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-3, 3, (50, 3)).astype(np.float32)
+    clean = occ.point_keys(pts, 0.05)
+    np.testing.assert_array_equal(clean, occ.pack_indices(np.floor(pts.astype(np.float64)
+                                                                   / 0.05).astype(np.int64)))
+    for bad in (np.nan, np.inf, -np.inf, 0.05 * (1 << 20)):
+        p = pts.copy()
+        p[7, 1] = bad
+        k = occ.point_keys(p, 0.05)
+        assert k[7] == -1
+        np.testing.assert_array_equal(np.delete(k, 7), np.delete(clean, 7))
+        np.testing.assert_array_equal(occ.voxel_keys(p, 0.05), np.unique(np.delete(clean, 7)))
+
+
 def test_shifted_keys_pack_the_neighbours_and_mark_those_beyond_the_range():
     edge = (1 << 20) - 1                       # the largest packable index
     idx = np.array([[0, 0, 0], [5, -3, 2], [edge, 0, 0], [0, -edge, 7]], np.int64)
