@@ -14,7 +14,7 @@ non-finite points, are dropped.
 
 from __future__ import annotations
 
-from typing import Optional, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.sparse
@@ -137,18 +137,28 @@ _DENSE_PER_KEY = 12
 _DENSE_BASE = 8192
 
 
-def _dilate_dense(x: np.ndarray, y: np.ndarray, z: np.ndarray,
-                  radius: int) -> Optional[np.ndarray]:
-    """:func:`dilate_keys` of the cells with (M,) int64 packed fields ``x``, ``y``, ``z`` (all
-    neighbours packable) in a boolean grid over their bounding box; None when the box is too
-    large for the number of keys and the radius (:data:`_DENSE_PER_KEY`)."""
-    lo = (int(x.min()) - radius, int(y.min()) - radius, int(z.min()) - radius)
-    shape = (int(x.max()) + radius - lo[0] + 1, int(y.max()) + radius - lo[1] + 1,
+def _dense_grid(out: np.ndarray, y: np.ndarray, z: np.ndarray,
+                radius: int) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """The cells of sorted unique keys ``out`` (fields ``y``, ``z``; every neighbour within
+    ``radius`` packable) in a boolean grid over their bounding box grown by ``radius``, and the
+    key of every grid cell (int64, same shape); None when the box is too large for the number
+    of keys and the radius (:data:`_DENSE_PER_KEY`)."""
+    x = out >> (2 * _BITS)
+    lo = (int(out[0] >> (2 * _BITS)) - radius, int(y.min()) - radius, int(z.min()) - radius)
+    shape = (int(out[-1] >> (2 * _BITS)) + radius - lo[0] + 1, int(y.max()) + radius - lo[1] + 1,
              int(z.max()) + radius - lo[2] + 1)
-    if shape[0] * shape[1] * shape[2] > _DENSE_PER_KEY * radius * x.size + _DENSE_BASE:
+    if shape[0] * shape[1] * shape[2] > _DENSE_PER_KEY * radius * out.size + _DENSE_BASE:
         return None
     grid = np.zeros(shape, dtype=bool)
     grid[x - lo[0], y - lo[1], z - lo[2]] = True
+    kx = np.arange(lo[0], lo[0] + shape[0], dtype=np.int64) << (2 * _BITS)
+    ky = np.arange(lo[1], lo[1] + shape[1], dtype=np.int64) << _BITS
+    kz = np.arange(lo[2], lo[2] + shape[2], dtype=np.int64)
+    return grid, (kx[:, None] | ky[None, :])[:, :, None] | kz[None, None, :]
+
+
+def _grow_grid(grid: np.ndarray, radius: int) -> None:
+    """Dilate the boolean grid in place by ``radius`` cells (Chebyshev), one axis at a time."""
     for axis in range(3):
         src = grid.copy()
         for d in range(1, radius + 1):
@@ -157,12 +167,45 @@ def _dilate_dense(x: np.ndarray, y: np.ndarray, z: np.ndarray,
             a[axis], b[axis] = slice(d, None), slice(None, -d)
             grid[tuple(a)] |= src[tuple(b)]
             grid[tuple(b)] |= src[tuple(a)]
-    # every cell's key; a boolean mask takes them in C order: ascending (x, y, z), which is
-    # ascending key order
-    kx = np.arange(lo[0], lo[0] + shape[0], dtype=np.int64) << (2 * _BITS)
-    ky = np.arange(lo[1], lo[1] + shape[1], dtype=np.int64) << _BITS
-    kz = np.arange(lo[2], lo[2] + shape[2], dtype=np.int64)
-    return ((kx[:, None] | ky[None, :])[:, :, None] | kz[None, None, :])[grid]
+
+
+def _fields_fit(out: np.ndarray, y: np.ndarray, z: np.ndarray, radius: int) -> bool:
+    """True when every cell within ``radius`` of the sorted keys ``out`` (fields ``y``, ``z``)
+    packs (the x field is the top one: sorted keys have their smallest and largest x at the
+    ends)."""
+    lo, hi = radius + 1, _MASK - radius
+    return not ((int(out[0]) >> (2 * _BITS)) < lo or (int(out[-1]) >> (2 * _BITS)) > hi
+                or int(y.min()) < lo or int(y.max()) > hi or int(z.min()) < lo
+                or int(z.max()) > hi)
+
+
+def _sorted_unique(keys: np.ndarray) -> np.ndarray:
+    """``keys`` as a flat int64 array, sorted unique (itself when it already is)."""
+    k = np.asarray(keys, dtype=np.int64).reshape(-1)
+    return k if k.size < 2 or bool((k[1:] > k[:-1]).all()) else np.unique(k)
+
+
+def dilations(keys: np.ndarray, radii: Sequence[int]) -> List[np.ndarray]:
+    """``[dilate_keys(keys, r) for r in radii]`` for ascending ``radii`` (>= 1), dilating one
+    dense grid step by step where :func:`dilate_keys` would use one (Chebyshev dilations
+    compose); the same keys."""
+    radii = [int(r) for r in radii]
+    out = _sorted_unique(keys)
+    if out.size == 0 or not radii or radii[0] <= 0 \
+            or any(b < a for a, b in zip(radii, radii[1:])):
+        return [dilate_keys(out, r) for r in radii]
+    y, z = (out >> _BITS) & _MASK, out & _MASK
+    dense = _dense_grid(out, y, z, radii[-1]) if _fields_fit(out, y, z, radii[-1]) else None
+    if dense is None:
+        return [dilate_keys(out, r) for r in radii]
+    grid, cell_keys = dense
+    result, done = [], 0
+    for r in radii:
+        _grow_grid(grid, r - done)
+        done = r
+        # a boolean mask takes the keys in C order: ascending (x, y, z), ascending key order
+        result.append(cell_keys[grid])
+    return result
 
 
 def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
@@ -178,16 +221,16 @@ def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
     if k.size == 0 or radius <= 0:
         return np.unique(k)
     radius = int(radius)
-    out = k if k.size < 2 or bool((k[1:] > k[:-1]).all()) else np.unique(k)
-    lo, hi = radius + 1, _MASK - radius           # field values whose neighbours all pack
-    # the x field is the top one: sorted keys have their smallest and largest x at the ends
+    out = _sorted_unique(k)
     y, z = (out >> _BITS) & _MASK, out & _MASK
-    if (int(out[0]) >> (2 * _BITS)) < lo or (int(out[-1]) >> (2 * _BITS)) > hi \
-            or int(y.min()) < lo or int(y.max()) > hi or int(z.min()) < lo or int(z.max()) > hi:
+    if not _fields_fit(out, y, z, radius):
         return _dilate_slow(out, radius)
-    dense = _dilate_dense(out >> (2 * _BITS), y, z, radius)
+    dense = _dense_grid(out, y, z, radius)
     if dense is not None:
-        return dense
+        grid, cell_keys = dense
+        _grow_grid(grid, radius)
+        # a boolean mask takes the keys in C order: ascending (x, y, z), ascending key order
+        return cell_keys[grid]
     for shift in (0, _BITS, 2 * _BITS):
         # 2r+1 sorted runs: the stable sort (timsort) merges them; then the repeats go
         a = np.concatenate([out + (d << shift) for d in range(-radius, radius + 1)])

@@ -216,6 +216,19 @@ def test_grown_box_keeps_an_enclosing_box_and_grows_otherwise():
     assert hull is not None and merge.encloses(box, hull, tol=1e-4)
 
 
+def test_prefix_from_counts_the_leading_rows_of_the_head():
+    """merge.prefix_from against a scan of the rows: an order-preserving subset of
+    concat(head, tail) whose first m rows come from head (also rows sharing a coordinate)."""
+    rng = np.random.default_rng(3)
+    for trial in range(30):
+        head = rng.integers(0, 4, (int(rng.integers(1, 40)), 3)).astype(np.float32)
+        head = np.unique(head, axis=0)
+        tail = rng.integers(5, 9, (int(rng.integers(0, 40)), 3)).astype(np.float32)
+        keep = rng.random(head.shape[0] + tail.shape[0]) < 0.6
+        sub = np.concatenate([head, tail])[keep]
+        assert merge.prefix_from(sub, head) == int(np.count_nonzero(keep[:head.shape[0]]))
+
+
 def test_full_merge_refuses_too_few_points():
     few = np.zeros((3, 3), np.float32)
     assert merge.full_merge(few, [few], CloudFilterConfig(min_points=20)) is None
@@ -300,12 +313,17 @@ def test_view_cells_are_computed_once_per_observation_and_shared(monkeypatch):
     grown = occupancy.dilate_keys(ob.keys, cfg.dice_tolerance)
     want_near = occupancy.dilate_keys(ob.keys, cfg.dice_neighbourhood)
     calls = []
-    real = occupancy.dilate_keys
+    real, real_steps = occupancy.dilate_keys, occupancy.dilations
 
     def counting(keys, radius=1):
         calls.append(radius)
         return real(keys, radius)
+
+    def counting_steps(keys, radii):
+        calls.append(tuple(radii))
+        return real_steps(keys, radii)
     monkeypatch.setattr(occupancy, 'dilate_keys', counting)
+    monkeypatch.setattr(occupancy, 'dilations', counting_steps)
     obj = world.objects()[0]
     oid, _ = reid.reidentify(ob, [(obj, 0.1)], cfg)
     first = len(calls)
@@ -313,8 +331,9 @@ def test_view_cells_are_computed_once_per_observation_and_shared(monkeypatch):
     near, ob_grown = ob.view_cells
     np.testing.assert_array_equal(near, want_near)
     np.testing.assert_array_equal(ob_grown, grown)
-    # the second look grows only the object's part, not the view again
-    assert len(calls) - first == 1 and first == 3
+    # the view grown once (both radii from one grid), the object's part once per look
+    assert calls[0] == (cfg.dice_tolerance, cfg.dice_neighbourhood)
+    assert len(calls) - first == 1 and first == 2
 
 
 def test_symmetric_local_dice_counts_shared_cells_from_both_sides_like_brute_force():

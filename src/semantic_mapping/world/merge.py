@@ -70,8 +70,12 @@ def encloses(box: OrientedBox, points: np.ndarray, tol: float = 1e-6) -> bool:
 def prefix_from(subseq: np.ndarray, head: np.ndarray) -> int:
     """How many leading rows of (K, 3) ``subseq`` (an order-preserving subset of
     ``concat(head, tail)``) come from (H, 3) ``head`` (binary search on row membership)."""
+    first = head[:, 0]
+
     def in_head(j: int) -> bool:
-        return bool(np.all(head == subseq[j], axis=1).any())
+        row = subseq[j]
+        same = head[first == row[0]]          # the rows that share the first coordinate
+        return bool(same.shape[0]) and bool(np.all(same == row, axis=1).any())
     lo, hi = 0, subseq.shape[0]
     while lo < hi:
         mid = (lo + hi) // 2

@@ -56,10 +56,15 @@ def union_extent(box: OrientedBox, points: np.ndarray) -> np.ndarray:
     return hi - lo
 
 
+#: (8, 3) the signs of the corners of a box, in the order of :func:`box_corners`.
+_CORNER_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)],
+                         np.float64)
+_CORNER_SIGNS.flags.writeable = False
+
+
 def box_corners(box: OrientedBox) -> np.ndarray:
     """(8, 3) float64 corners of ``box``, metres."""
-    s = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
-    return box.center + (s * 0.5 * np.asarray(box.extent)) @ np.asarray(box.R).T
+    return box.center + (_CORNER_SIGNS * 0.5 * np.asarray(box.extent)) @ np.asarray(box.R).T
 
 
 @dataclasses.dataclass
