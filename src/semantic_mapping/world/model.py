@@ -453,7 +453,10 @@ class WorldModel:
     def get_all(self, confirmed_only: bool = False) -> List[ObjectRecord]:
         """Every object (ordered by ID) as a snapshot."""
         with self._lock:
-            return [self._snapshot(o) for _, o in sorted(self._objects.items())
+            # sorted IDs (ints), not (ID, object) pairs: a whole-map read makes no temporary
+            # objects the garbage collector tracks besides the snapshots themselves
+            objects = self._objects
+            return [self._snapshot(o) for o in map(objects.__getitem__, sorted(objects))
                     if o.confirmed or not confirmed_only]
 
     def get(self, oid: int) -> Optional[ObjectRecord]:
