@@ -229,6 +229,29 @@ def test_prefix_from_counts_the_leading_rows_of_the_head():
         assert merge.prefix_from(sub, head) == int(np.count_nonzero(keep[:head.shape[0]]))
 
 
+def test_valid_box_wants_a_rotation_and_positive_finite_sides():
+    """merge.valid_box: the determinant test agrees with numpy's on rotations, reflections and
+    scaled matrices either side of the 1e-3 tolerance; bad shapes, non-finite values and sides
+    <= 0 are refused."""
+    rng = np.random.default_rng(8)
+    for trial in range(200):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        scale = 1.0 + rng.choice([0.0, 5e-4, -5e-4, 2e-3, -2e-3])
+        R = q * scale ** (1.0 / 3.0)
+        want = abs(np.linalg.det(R) - 1.0) < 1e-3
+        assert merge.valid_box(OrientedBox(np.zeros(3), R, np.ones(3))) == want
+    good = OrientedBox(np.ones(3), np.eye(3), np.ones(3))
+    assert merge.valid_box(good) and not merge.valid_box(None)
+    for bad in (OrientedBox(np.ones(2), np.eye(3), np.ones(3)),
+                OrientedBox(np.ones(3), np.eye(2), np.ones(3)),
+                OrientedBox(np.array([0, np.nan, 0]), np.eye(3), np.ones(3)),
+                OrientedBox(np.ones(3), np.full((3, 3), np.inf), np.ones(3)),
+                OrientedBox(np.ones(3), np.eye(3), np.array([1.0, 0.0, 1.0])),
+                OrientedBox(np.ones(3), np.eye(3), np.array([1.0, 1.0, -1.0])),
+                OrientedBox(np.ones(3), 'not a matrix', np.ones(3))):
+        assert not merge.valid_box(bad)
+
+
 def test_full_merge_refuses_too_few_points():
     few = np.zeros((3, 3), np.float32)
     assert merge.full_merge(few, [few], CloudFilterConfig(min_points=20)) is None

@@ -53,9 +53,17 @@ def valid_box(box: Optional[OrientedBox]) -> bool:
                    np.asarray(box.extent, float))
     except (TypeError, ValueError):
         return False
-    return (c.shape == (3,) and R.shape == (3, 3) and e.shape == (3,) and np.isfinite(c).all()
-            and np.isfinite(R).all() and np.isfinite(e).all() and bool((e > 0).all())
-            and abs(np.linalg.det(R) - 1.0) < 1e-3)
+    if not (c.shape == (3,) and R.shape == (3, 3) and e.shape == (3,)
+            and np.isfinite(c).all() and np.isfinite(R).all() and np.isfinite(e).all()
+            and bool((e > 0).all())):
+        return False
+    # the determinant by cofactors on plain floats (np.linalg.det's LAPACK call costs more
+    # than the rest of the check; the two agree far inside the 1e-3 tolerance)
+    m = R.tolist()
+    det = (m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+           - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+           + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
+    return abs(det - 1.0) < 1e-3
 
 
 def encloses(box: OrientedBox, points: np.ndarray, tol: float = 1e-6) -> bool:
