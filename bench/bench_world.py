@@ -21,6 +21,7 @@ its first GetAll, which computes every reported cloud, take most of it). Records
 
 from __future__ import annotations
 
+import gc
 import io
 import os
 import sys
@@ -91,6 +92,29 @@ def measure_wall_cpu(fn, repeat, warmup=0, setup=None):
         cpu.append(time.process_time() - c0)
     wall = measure(wrapped, repeat=repeat, warmup=warmup, setup=setup)
     return wall, np.asarray(cpu[warmup:])
+
+
+class CollectorTime:
+    """While active (``with``), the process CPU seconds the garbage collector spends
+    (``gc.callbacks``): ``seconds`` in all, ``full`` the number of full (generation 2)
+    collections."""
+
+    def __init__(self):
+        self.seconds, self.full, self._t0 = 0.0, 0, 0.0
+
+    def _callback(self, phase, info):
+        if phase == 'start':
+            self._t0 = time.process_time()
+        else:
+            self.seconds += time.process_time() - self._t0
+            self.full += info['generation'] == 2
+
+    def __enter__(self):
+        gc.callbacks.append(self._callback)
+        return self
+
+    def __exit__(self, *exc):
+        gc.callbacks.remove(self._callback)
 
 
 def add_time_records(records, name, wall, cpu, scale=1.0, **params):
@@ -272,8 +296,16 @@ def bench_reads(records, worlds, rng):
                                      repeat=200, warmup=10)
         add_time_records(records, 'query radius 2 m, core, %d stored' % n, wall, cpu, stored=n,
                          mean_found=float(np.mean(found)))
-        wall, cpu = measure_wall_cpu(world.get_all, repeat=10 if n <= 1000 else 5, warmup=1)
+        repeat = 10 if n <= 1000 else 5
+        with CollectorTime() as collector:
+            wall, cpu = measure_wall_cpu(world.get_all, repeat=repeat, warmup=1)
         add_time_records(records, 'get_all, core, %d stored' % n, wall, cpu, stored=n)
+        # the garbage collector's share: its collections are triggered by the snapshots made
+        # and cost in proportion to every tracked object of the process (all maps built)
+        records.append(record('get_all, core, %d stored: garbage collector per call' % n, 'ms',
+                              [collector.seconds / (repeat + 1) * 1e3], stored=n,
+                              full_collections=collector.full, calls=repeat + 1,
+                              clock='cpu'))
         add_time_records(records, 'get_all per object, core, %d stored' % n, wall, cpu,
                          scale=n, stored=n)
         if object_to_msg is None:
