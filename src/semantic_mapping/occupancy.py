@@ -252,6 +252,26 @@ def contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
     return s[pos] == k
 
 
+def common_keys(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The keys in both sorted unique int64 arrays ``a`` and ``b``, sorted unique: what
+    ``a[contains(b, a)]`` gives, looking the smaller array up in the larger one."""
+    a = np.asarray(a, dtype=np.int64).reshape(-1)
+    b = np.asarray(b, dtype=np.int64).reshape(-1)
+    if a.size > b.size:
+        a, b = b, a
+    return a[contains(b, a)]
+
+
+def count_common(a: np.ndarray, b: np.ndarray) -> int:
+    """How many keys the sorted unique int64 arrays ``a`` and ``b`` share (the size of
+    :func:`common_keys`)."""
+    a = np.asarray(a, dtype=np.int64).reshape(-1)
+    b = np.asarray(b, dtype=np.int64).reshape(-1)
+    if a.size > b.size:
+        a, b = b, a
+    return int(np.count_nonzero(contains(b, a)))
+
+
 def voxel_keys(points: np.ndarray, cell: float) -> np.ndarray:
     """The occupied cells of a cloud.
 

@@ -172,6 +172,20 @@ def test_dilations_are_dilate_keys_of_each_radius(radii):
             np.testing.assert_array_equal(g, occ.dilate_keys(keys, r))
 
 
+def test_common_keys_and_count_are_the_intersection_either_way_round():
+    rng = np.random.default_rng(6)
+    for na, nb in ((0, 5), (5, 0), (1, 200), (200, 1), (50, 60), (300, 20)):
+        a = np.unique(rng.integers(0, 400, na)).astype(np.int64)
+        b = np.unique(rng.integers(0, 400, nb)).astype(np.int64)
+        want = np.intersect1d(a, b)
+        for x, y in ((a, b), (b, a)):
+            got = occ.common_keys(x, y)
+            assert got.dtype == np.int64
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_array_equal(got, x[occ.contains(y, x)])
+            assert occ.count_common(x, y) == want.size
+
+
 def test_point_and_voxel_keys_mark_non_finite_and_far_rows():
     """The fast path (every row finite and packable) and the row-by-row one give the same
     keys: a NaN, an infinite or an unpackable row gets -1 and leaves voxel_keys."""

@@ -75,18 +75,18 @@ def overlap(ob: Observation, obj: MappedObject, near: Optional[np.ndarray],
     """
     if near is None:
         return occupancy.dice_keys(ob.keys, obj.keys)
-    part = obj.keys[occupancy.contains(near, obj.keys)]
+    part = occupancy.common_keys(obj.keys, near)
     if part.size == 0:
         return 0.0
     if ob_grown is None:
         grown = occupancy.dilate_keys(part, tolerance) if tolerance > 0 else part
-        shared = int(np.count_nonzero(occupancy.contains(grown, ob.keys)))
+        shared = occupancy.count_common(grown, ob.keys)
         return min(1.0, 2.0 * shared / (ob.keys.size + part.size))
     # a part cell within the tolerance of a view cell lies in ob_grown, so the view cells
     # near the part are those near the part's cells in ob_grown (a smaller set to grow)
-    touching = part[occupancy.contains(ob_grown, part)]
+    touching = occupancy.common_keys(part, ob_grown)
     grown = occupancy.dilate_keys(touching, tolerance) if tolerance > 0 else touching
-    shared = int(np.count_nonzero(occupancy.contains(grown, ob.keys)))
+    shared = occupancy.count_common(grown, ob.keys)
     return (shared + touching.size) / float(ob.keys.size + part.size)
 
 
@@ -115,7 +115,7 @@ def contained_share(obj: MappedObject, ob_grown: np.ndarray) -> float:
     grown by the Dice tolerance)."""
     if obj.keys.size == 0:
         return 0.0
-    return float(np.count_nonzero(occupancy.contains(ob_grown, obj.keys))) / obj.keys.size
+    return float(occupancy.count_common(ob_grown, obj.keys)) / obj.keys.size
 
 
 def track_plausible(ob: Observation, obj: MappedObject, cfg: WorldConfig) -> bool:
