@@ -266,6 +266,25 @@ def test_support_counts_add_up_and_per_key_counts_fuse():
     k2, c2 = support.add_counts(k, c, np.array([1, 9]), np.array([4, 1]))
     assert k2.tolist() == [1, 3, 5, 9] and c2.tolist() == [4, 1, 3, 3]
     assert c.tolist() == [1, 3, 2]                  # inputs are not modified
+    k3, c3 = support.add_counts(k2, c2, np.array([3, 9]), np.array([2, 5]))   # known cells
+    assert k3.tolist() == [1, 3, 5, 9] and c3.tolist() == [4, 3, 3, 8]
+    assert c2.tolist() == [4, 1, 3, 3] and c3 is not c2
+
+
+def test_support_counts_of_known_cells_equal_the_union_from_scratch():
+    """Adding cells that are all counted already (the steady state) gives what the union of
+    the keys gives, after a sequence of new and known cells."""
+    rng = np.random.default_rng(9)
+    k, c = None, None
+    total = {}
+    for step in range(40):
+        pool = k if (k is not None and step % 2) else np.arange(60)
+        new = np.unique(rng.choice(pool, size=int(rng.integers(0, 12))).astype(np.int64))
+        n = int(rng.integers(1, 4)) if step % 3 else rng.integers(1, 4, new.size)
+        k, c = support.add_counts(k, c, new, n)
+        for key, add in zip(new.tolist(), np.broadcast_to(n, new.shape).tolist()):
+            total[key] = total.get(key, 0) + add
+        assert k.tolist() == sorted(total) and c.tolist() == [total[x] for x in sorted(total)]
 
 
 def test_reported_cloud_leaves_weak_cells_out():

@@ -52,11 +52,18 @@ def add_counts(keys: Optional[np.ndarray], counts: Optional[np.ndarray], new_key
             counts when two objects are fused).
 
     Returns:
-        (keys, counts): the (K',) union of the keys and their (K',) int64 counts (new arrays).
+        (keys, counts): the (K',) union of the keys (``keys`` itself when it holds every new
+        key) and their (K',) int64 counts (a new array).
     """
     new_keys = np.asarray(new_keys, dtype=np.int64)
     if keys is None or keys.size == 0:
         return new_keys.copy(), np.full(new_keys.size, count, np.int64)
+    pos = np.minimum(np.searchsorted(keys, new_keys), keys.size - 1)
+    if bool((keys[pos] == new_keys).all()):
+        # every cell counted already (a re-observed object): the keys stay
+        c = np.array(counts, dtype=np.int64)
+        c[pos] += count
+        return keys, c
     u = np.union1d(keys, new_keys)
     c = np.zeros(u.size, np.int64)
     c[np.searchsorted(u, keys)] += counts
