@@ -211,8 +211,9 @@ def bench_per_frame(records, world, rng):
     ratio frame(k) / (k x frame(1)): below 1 = sub-linear. The frame sizes take turns (one
     frame of each per round), so they share the machine's load, and every object is a chair
     (with mixed sizes the median of 1-object frames is that of a small object, while a
-    10-object frame sums big and small ones: linear work would look super-linear). (Parameter ``stored_objects``,
-    not ``stored``, so bench/report.py's plot vs stored takes only :func:`bench_updates`.)"""
+    10-object frame sums big and small ones: linear work would look super-linear).
+    (Parameter ``stored_objects``, not ``stored``, so bench/report.py's plot vs stored takes
+    only :func:`bench_updates`.)"""
     n = len(world)
     for kind, path in (('merge same side', 'merged'), ('insert', 'inserted')):
         runs = {}
