@@ -188,7 +188,15 @@ def _sorted_unique(keys: np.ndarray) -> np.ndarray:
 def dilations(keys: np.ndarray, radii: Sequence[int]) -> List[np.ndarray]:
     """``[dilate_keys(keys, r) for r in radii]`` for ascending ``radii`` (>= 1), dilating one
     dense grid step by step where :func:`dilate_keys` would use one (Chebyshev dilations
-    compose); the same keys."""
+    compose); the same keys.
+
+    Args:
+        keys: (K,) int64 cell keys.
+        radii: ascending radii, cells.
+
+    Returns:
+        One (K_r,) int64 sorted unique key array per radius.
+    """
     radii = [int(r) for r in radii]
     out = _sorted_unique(keys)
     if out.size == 0 or not radii or radii[0] <= 0 \
