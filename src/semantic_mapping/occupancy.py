@@ -130,11 +130,13 @@ def _dilate_slow(k: np.ndarray, radius: int) -> np.ndarray:
 
 
 #: :func:`dilate_keys` dilates in a dense boolean grid over the keys' bounding box (grown by
-#: the radius) when the box has at most this many cells per key and cell of radius (plus
-#: :data:`_DENSE_BASE`), else by sorting shifted copies (whose cost grows with the radius);
-#: both give the same keys.
-_DENSE_PER_KEY = 12
-_DENSE_BASE = 8192
+#: the radius) when the box has at most ``_DENSE_PER_KEY`` cells per key plus
+#: ``_DENSE_BASE / radius``, else by sorting shifted copies; both give the same keys. Measured
+#: (numpy, one core): the sort costs ~0.12 us per key and cell of radius, the grid ~0.006 us
+#: per grid cell and cell of radius and ~10 us more to set up, so small sets (below ~100 keys
+#: at radius 1) sort.
+_DENSE_PER_KEY = 20
+_DENSE_BASE = -1700
 
 
 def _dense_grid(out: np.ndarray, y: np.ndarray, z: np.ndarray,
@@ -147,7 +149,7 @@ def _dense_grid(out: np.ndarray, y: np.ndarray, z: np.ndarray,
     lo = (int(out[0] >> (2 * _BITS)) - radius, int(y.min()) - radius, int(z.min()) - radius)
     shape = (int(out[-1] >> (2 * _BITS)) + radius - lo[0] + 1, int(y.max()) + radius - lo[1] + 1,
              int(z.max()) + radius - lo[2] + 1)
-    if shape[0] * shape[1] * shape[2] > _DENSE_PER_KEY * radius * out.size + _DENSE_BASE:
+    if shape[0] * shape[1] * shape[2] > _DENSE_PER_KEY * out.size + _DENSE_BASE / radius:
         return None
     grid = np.zeros(shape, dtype=bool)
     grid[x - lo[0], y - lo[1], z - lo[2]] = True
@@ -205,7 +207,10 @@ def dilations(keys: np.ndarray, radii: Sequence[int]) -> List[np.ndarray]:
     y, z = (out >> _BITS) & _MASK, out & _MASK
     dense = _dense_grid(out, y, z, radii[-1]) if _fields_fit(out, y, z, radii[-1]) else None
     if dense is None:
-        return [dilate_keys(out, r) for r in radii]
+        result = [dilate_keys(out, radii[0])]
+        for a, b in zip(radii, radii[1:]):      # each grows on from the one before
+            result.append(dilate_keys(result[-1], b - a) if b > a else result[-1].copy())
+        return result
     grid, cell_keys = dense
     result, done = [], 0
     for r in radii:
