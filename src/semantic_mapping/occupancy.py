@@ -14,7 +14,7 @@ non-finite points, are dropped.
 
 from __future__ import annotations
 
-from typing import List, Optional, Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.sparse
@@ -187,40 +187,6 @@ def _sorted_unique(keys: np.ndarray) -> np.ndarray:
     return k if k.size < 2 or bool((k[1:] > k[:-1]).all()) else np.unique(k)
 
 
-def dilations(keys: np.ndarray, radii: Sequence[int]) -> List[np.ndarray]:
-    """``[dilate_keys(keys, r) for r in radii]`` for ascending ``radii`` (>= 1), dilating one
-    dense grid step by step where :func:`dilate_keys` would use one (Chebyshev dilations
-    compose); the same keys.
-
-    Args:
-        keys: (K,) int64 cell keys.
-        radii: ascending radii, cells.
-
-    Returns:
-        One (K_r,) int64 sorted unique key array per radius.
-    """
-    radii = [int(r) for r in radii]
-    out = _sorted_unique(keys)
-    if out.size == 0 or not radii or radii[0] <= 0 \
-            or any(b < a for a, b in zip(radii, radii[1:])):
-        return [dilate_keys(out, r) for r in radii]
-    y, z = (out >> _BITS) & _MASK, out & _MASK
-    dense = _dense_grid(out, y, z, radii[-1]) if _fields_fit(out, y, z, radii[-1]) else None
-    if dense is None:
-        result = [dilate_keys(out, radii[0])]
-        for a, b in zip(radii, radii[1:]):      # each grows on from the one before
-            result.append(dilate_keys(result[-1], b - a) if b > a else result[-1].copy())
-        return result
-    grid, cell_keys = dense
-    result, done = [], 0
-    for r in radii:
-        _grow_grid(grid, r - done)
-        done = r
-        # a boolean mask takes the keys in C order: ascending (x, y, z), ascending key order
-        result.append(cell_keys[grid])
-    return result
-
-
 def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
     """Sorted unique keys of every cell within ``radius`` cells (Chebyshev) of ``keys``.
 
@@ -244,6 +210,12 @@ def dilate_keys(keys: np.ndarray, radius: int = 1) -> np.ndarray:
         _grow_grid(grid, radius)
         # a boolean mask takes the keys in C order: ascending (x, y, z), ascending key order
         return cell_keys[grid]
+    return _dilate_sorted(out, radius)
+
+
+def _dilate_sorted(out: np.ndarray, radius: int) -> np.ndarray:
+    """:func:`dilate_keys` of sorted unique keys ``out`` whose every cell within ``radius``
+    packs, one axis at a time by sorted shifted copies."""
     for shift in (0, _BITS, 2 * _BITS):
         # 2r+1 sorted runs: the stable sort (timsort) merges them; then the repeats go
         a = np.concatenate([out + (d << shift) for d in range(-radius, radius + 1)])

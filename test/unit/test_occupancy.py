@@ -155,23 +155,6 @@ def test_dilate_keys_dense_grid_and_sorted_copies_agree(radius, monkeypatch):
             assert got == _dilate_brute(keys, radius)
 
 
-@pytest.mark.parametrize('radii', [[1, 2], [1, 1, 3], [2], [0, 2]])
-def test_dilations_are_dilate_keys_of_each_radius(radii):
-    """One grid grown step by step gives each radius' dilate_keys (also sparse sets, the
-    range edge and a zero radius, which take dilate_keys itself)."""
-    rng = np.random.default_rng(sum(radii))
-    edge = (1 << 20) - 1
-    for spread in (2, 8, 300):
-        idx = rng.integers(-spread, spread, (int(rng.integers(1, 200)), 3))
-        if spread == 8:
-            idx[:3] = [edge, 0, 0]
-        keys = np.unique(occ.pack_indices(idx))
-        got = occ.dilations(keys, radii)
-        assert len(got) == len(radii)
-        for g, r in zip(got, radii):
-            np.testing.assert_array_equal(g, occ.dilate_keys(keys, r))
-
-
 def test_common_keys_and_count_are_the_intersection_either_way_round():
     rng = np.random.default_rng(6)
     for na, nb in ((0, 5), (5, 0), (1, 200), (200, 1), (50, 60), (300, 20)):

@@ -355,17 +355,12 @@ def test_view_cells_are_computed_once_per_observation_and_shared(monkeypatch):
     grown = occupancy.dilate_keys(ob.keys, cfg.dice_tolerance)
     want_near = occupancy.dilate_keys(ob.keys, cfg.dice_neighbourhood)
     calls = []
-    real, real_steps = occupancy.dilate_keys, occupancy.dilations
+    real = occupancy.dilate_keys
 
     def counting(keys, radius=1):
         calls.append(radius)
         return real(keys, radius)
-
-    def counting_steps(keys, radii):
-        calls.append(tuple(radii))
-        return real_steps(keys, radii)
     monkeypatch.setattr(occupancy, 'dilate_keys', counting)
-    monkeypatch.setattr(occupancy, 'dilations', counting_steps)
     obj = world.objects()[0]
     oid, _ = reid.reidentify(ob, [(obj, 0.1)], cfg)
     first = len(calls)
@@ -373,9 +368,8 @@ def test_view_cells_are_computed_once_per_observation_and_shared(monkeypatch):
     near, ob_grown = ob.view_cells
     np.testing.assert_array_equal(near, want_near)
     np.testing.assert_array_equal(ob_grown, grown)
-    # the view grown once (both radii from one grid), the object's part once per look
-    assert calls[0] == (cfg.dice_tolerance, cfg.dice_neighbourhood)
-    assert len(calls) - first == 1 and first == 2
+    # the second look grows only the object's part, not the view again
+    assert len(calls) - first == 1 and first == 3
 
 
 def test_symmetric_local_dice_counts_shared_cells_from_both_sides_like_brute_force():

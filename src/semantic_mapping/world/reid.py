@@ -223,12 +223,10 @@ def view_cells(ob: Observation, cfg: WorldConfig
             ob.view_cells = (None, None)
         else:
             nbhd, tol = cfg.dice_neighbourhood, cfg.dice_tolerance
-            if cfg.symmetric_dice and nbhd >= tol:
-                # Chebyshev dilations compose: the neighbourhood grows on from the tolerance's
-                ob_grown, near = occupancy.dilations(ob.keys, [tol, nbhd])
-            else:
-                ob_grown = occupancy.dilate_keys(ob.keys, tol) if cfg.symmetric_dice else None
-                near = occupancy.dilate_keys(ob.keys, nbhd)
+            ob_grown = occupancy.dilate_keys(ob.keys, tol) if cfg.symmetric_dice else None
+            # Chebyshev dilations compose: the neighbourhood grows on from the tolerance's
+            near = occupancy.dilate_keys(ob_grown, nbhd - tol) \
+                if ob_grown is not None and nbhd >= tol else occupancy.dilate_keys(ob.keys, nbhd)
             ob.view_cells = (near, ob_grown)
     return ob.view_cells
 
