@@ -2,7 +2,8 @@
 and 10 000 objects stored; frame cost vs objects per frame (1, 2, 5, 10); Query and GetAll
 latency with and without clouds, in the core and through the service's message path; memory
 per object; and how each cost grows from 1000 to 10 000 stored (``world growth ...`` records:
-the ratio of the CPU-time medians, 10 = linear in the number stored).
+the ratio of the CPU-time medians, 10 = linear in the number stored; GetAll also with the two
+sizes taking turns, so both find cold CPU caches, and with the garbage collector's time).
 
 Objects are synthetic, seeded: boxes of COCO-like furniture sizes whose visible faces are
 sampled at the default voxel size (0.03 m) with 4 mm noise, on a grid 1.5 m apart. A frame
@@ -333,6 +334,27 @@ def bench_reads(records, worlds, rng):
                              wall, cpu, stored=n, include_clouds=clouds, response_MB=size / 1e6)
 
 
+def bench_get_all_interleaved(records, worlds):
+    """GetAll per object at the :data:`GROWTH` sizes with the sizes taking turns (one call of
+    each per round): each call then finds the caches as the other size left them, as a
+    service call does between frames. Back to back (:func:`bench_reads`), the smaller map's
+    objects stay in the CPU caches from one call to the next and the larger one's do not, so
+    that comparison also measures the cache."""
+    wall = {n: [] for n in GROWTH}
+    cpu = {n: [] for n in GROWTH}
+    for rnd in range(6):
+        for n in GROWTH:
+            t0, c0 = time.perf_counter(), time.process_time()
+            worlds[n].get_all()
+            c1, t1 = time.process_time(), time.perf_counter()
+            if rnd:                          # the first round warms up
+                wall[n].append(t1 - t0)
+                cpu[n].append(c1 - c0)
+    for n in GROWTH:
+        add_time_records(records, 'get_all per object, core, %d stored, sizes interleaved' % n,
+                         np.asarray(wall[n]), np.asarray(cpu[n]), scale=n, stored=n)
+
+
 #: the costs compared by :func:`growth_records`: (what, the record name with %d for the count)
 GROWTH_COSTS = (
     ('update per object, insert', 'update per object, insert, %d stored (CPU time)', 'operation'),
@@ -342,6 +364,8 @@ GROWTH_COSTS = (
      'update per object, merge new side, %d stored (CPU time)', 'operation'),
     ('query radius 2 m, core', 'query radius 2 m, core, %d stored (CPU time)', 'operation'),
     ('get_all per object, core', 'get_all per object, core, %d stored (CPU time)', 'per object'),
+    ('get_all per object, core, sizes interleaved',
+     'get_all per object, core, %d stored, sizes interleaved (CPU time)', 'per object'),
     ('get_all, core (the whole map)', 'get_all, core, %d stored (CPU time)', 'whole map'),
     ('world arrays per object', 'world arrays per object, %d stored', 'per object'),
 )
@@ -392,6 +416,7 @@ def main():
     bench_per_frame(records, worlds[1000], rng)
     bench_full_merge(records, rng)
     bench_reads(records, worlds, rng)
+    bench_get_all_interleaved(records, worlds)
     worlds.clear()
     bench_memory(records, rng)
     growth_records(records)
