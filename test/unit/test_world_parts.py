@@ -216,6 +216,42 @@ def test_grown_box_keeps_an_enclosing_box_and_grows_otherwise():
     assert hull is not None and merge.encloses(box, hull, tol=1e-4)
 
 
+def test_prefix_from_counts_the_leading_rows_of_the_head():
+    """merge.prefix_from against a scan of the rows: an order-preserving subset of
+    concat(head, tail) whose first m rows come from head (also rows sharing a coordinate)."""
+    rng = np.random.default_rng(3)
+    for trial in range(30):
+        head = rng.integers(0, 4, (int(rng.integers(1, 40)), 3)).astype(np.float32)
+        head = np.unique(head, axis=0)
+        tail = rng.integers(5, 9, (int(rng.integers(0, 40)), 3)).astype(np.float32)
+        keep = rng.random(head.shape[0] + tail.shape[0]) < 0.6
+        sub = np.concatenate([head, tail])[keep]
+        assert merge.prefix_from(sub, head) == int(np.count_nonzero(keep[:head.shape[0]]))
+
+
+def test_valid_box_wants_a_rotation_and_positive_finite_sides():
+    """merge.valid_box: the determinant test agrees with numpy's on rotations, reflections and
+    scaled matrices either side of the 1e-3 tolerance; bad shapes, non-finite values and sides
+    <= 0 are refused."""
+    rng = np.random.default_rng(8)
+    for trial in range(200):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        scale = 1.0 + rng.choice([0.0, 5e-4, -5e-4, 2e-3, -2e-3])
+        R = q * scale ** (1.0 / 3.0)
+        want = abs(np.linalg.det(R) - 1.0) < 1e-3
+        assert merge.valid_box(OrientedBox(np.zeros(3), R, np.ones(3))) == want
+    good = OrientedBox(np.ones(3), np.eye(3), np.ones(3))
+    assert merge.valid_box(good) and not merge.valid_box(None)
+    for bad in (OrientedBox(np.ones(2), np.eye(3), np.ones(3)),
+                OrientedBox(np.ones(3), np.eye(2), np.ones(3)),
+                OrientedBox(np.array([0, np.nan, 0]), np.eye(3), np.ones(3)),
+                OrientedBox(np.ones(3), np.full((3, 3), np.inf), np.ones(3)),
+                OrientedBox(np.ones(3), np.eye(3), np.array([1.0, 0.0, 1.0])),
+                OrientedBox(np.ones(3), np.eye(3), np.array([1.0, 1.0, -1.0])),
+                OrientedBox(np.ones(3), 'not a matrix', np.ones(3))):
+        assert not merge.valid_box(bad)
+
+
 def test_full_merge_refuses_too_few_points():
     few = np.zeros((3, 3), np.float32)
     assert merge.full_merge(few, [few], CloudFilterConfig(min_points=20)) is None
@@ -230,6 +266,25 @@ def test_support_counts_add_up_and_per_key_counts_fuse():
     k2, c2 = support.add_counts(k, c, np.array([1, 9]), np.array([4, 1]))
     assert k2.tolist() == [1, 3, 5, 9] and c2.tolist() == [4, 1, 3, 3]
     assert c.tolist() == [1, 3, 2]                  # inputs are not modified
+    k3, c3 = support.add_counts(k2, c2, np.array([3, 9]), np.array([2, 5]))   # known cells
+    assert k3.tolist() == [1, 3, 5, 9] and c3.tolist() == [4, 3, 3, 8]
+    assert c2.tolist() == [4, 1, 3, 3] and c3 is not c2
+
+
+def test_support_counts_of_known_cells_equal_the_union_from_scratch():
+    """Adding cells that are all counted already (the steady state) gives what the union of
+    the keys gives, after a sequence of new and known cells."""
+    rng = np.random.default_rng(9)
+    k, c = None, None
+    total = {}
+    for step in range(40):
+        pool = k if (k is not None and step % 2) else np.arange(60)
+        new = np.unique(rng.choice(pool, size=int(rng.integers(0, 12))).astype(np.int64))
+        n = int(rng.integers(1, 4)) if step % 3 else rng.integers(1, 4, new.size)
+        k, c = support.add_counts(k, c, new, n)
+        for key, add in zip(new.tolist(), np.broadcast_to(n, new.shape).tolist()):
+            total[key] = total.get(key, 0) + add
+        assert k.tolist() == sorted(total) and c.tolist() == [total[x] for x in sorted(total)]
 
 
 def test_reported_cloud_leaves_weak_cells_out():
