@@ -145,7 +145,7 @@ def bench_model(label: str, path: str, source: str, rgb: np.ndarray, msgs) -> Li
               'input size': '%dx%d' % (seg.input_size[1], seg.input_size[0]),
               'image': '640x480 tum_frame', 'detections': n_raw, 'tracked': n_det,
               'max_detections': cfg.max_detections, 'providers': seg.providers,
-              'threads': cfg.intra_op_threads or 'default (%d cores)' % (os.cpu_count() or 0)}
+              'threads': getattr(backend, 'threads', None)}
     records = [record('%s session.run' % label, 'ms', run_ms, **params),
                record('%s whole callback' % label, 'ms', whole_ms, **params),
                record('%s callback outside session.run (per call)' % label, 'ms', outside, **params),

@@ -4,7 +4,7 @@
 backend: onnx                 # onnx (YOLOv8-seg on onnxruntime) | ground_truth (simulator masks)
 model_path: ''                # YOLOv8-seg ONNX export; '' = the default model (float32 export of the shared int8 model, cached)
 providers: [CPUExecutionProvider]   # e.g. [CUDAExecutionProvider, CPUExecutionProvider]
-intra_op_threads: 0           # onnxruntime intra-op threads, 0 = its default
+intra_op_threads: 0           # onnxruntime intra-op threads, 0 = half the logical cores (at least 1): the other nodes need the rest
 thread_spinning: false        # onnxruntime threads busy-wait after each run (steals CPU from the rest)
 conf_threshold: 0.25          # minimum class score, 0..1
 iou_threshold: 0.7            # class-aware NMS IoU threshold, 0..1

@@ -99,8 +99,8 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
 
 def config_from_dict(cls: Type[T], values: Mapping[str, Any], where: str = '') -> T:
     """Build the dataclass ``cls`` from ``values``; missing keys keep their defaults (also
-    within a nested config given in part: the field's own default, e.g. the mapping's
-    ``cloud`` with its 10 SOR neighbours, not the nested class's).
+    within a nested config given in part: the values of the field's own default factory, e.g.
+    the mapping's ``cloud`` with its 10 SOR neighbours, not the nested class's defaults).
 
     Raises:
         ConfigError: a key that ``cls`` does not have (with the closest known key), or a value
@@ -122,8 +122,11 @@ def config_from_dict(cls: Type[T], values: Mapping[str, Any], where: str = '') -
         if isinstance(value, Mapping) and dataclasses.is_dataclass(hints[key]) \
                 and default is not dataclasses.MISSING:
             # a nested config given in part keeps its field's defaults for the rest (the
-            # mapping's cleaning has 10 SOR neighbours where CloudFilterConfig has 20)
-            value = dict(dataclasses.asdict(default()), **value)
+            # mapping's cloud has 10 SOR neighbours where CloudFilterConfig has 20); one level:
+            # deeper nested values it leaves out are its own field defaults
+            base = default()
+            value = dict({f.name: getattr(base, f.name) for f in dataclasses.fields(base)
+                          if f.init}, **value)
         kwargs[key] = _convert(value, hints[key], name)
     try:
         return cls(**kwargs)  # type: ignore[call-arg]

@@ -54,6 +54,8 @@ def test_a_nested_config_given_in_part_keeps_its_fields_default():
     from semantic_mapping.world import WorldConfig
     assert config_from_dict(MappingConfig, {'cloud': {'voxel_size': 0.05}}).cloud \
         .sor_nb_neighbors == MappingConfig().cloud.sor_nb_neighbors == 10
+    # and built in code from a dict
+    assert MappingConfig(cloud={'voxel_size': 0.05}).cloud.sor_nb_neighbors == 10
     assert config_from_dict(WorldConfig, {'cleaning': {'voxel_size': 0.05}}).cleaning \
         .min_points == WorldConfig().cleaning.min_points == 10
 

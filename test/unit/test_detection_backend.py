@@ -67,6 +67,21 @@ def test_make_backend_onnx_gives_an_onnx_backend_with_its_own_notes():
     assert len(a.names) == 80 and a.names[56] == 'chair'
 
 
+@pytest.mark.parametrize('asked, cores, threads', [(3, 8, 3), (1, 16, 1), (0, 8, 4), (0, 2, 1),
+                                                    (0, 1, 1), (0, None, 1)])
+def test_onnx_threads_default_to_half_the_cores(monkeypatch, asked, cores, threads):
+    from semantic_mapping.detection import config as det_config
+    monkeypatch.setattr(det_config.os, 'cpu_count', lambda: cores)
+    assert det_config.onnx_threads(DetectionConfig(intra_op_threads=asked)) == threads
+
+
+def test_onnx_backend_session_uses_the_chosen_threads():
+    model = require_shared('models', 'yolov8n-seg-coco-int8.onnx')
+    b = factory.make_backend(DetectionConfig(model_path=model, intra_op_threads=2))
+    assert b.threads == 2 and '2 intra-op threads' in b.describe()
+    assert b.model.session.get_session_options().intra_op_num_threads == 2
+
+
 def test_old_import_path_names_the_same_classes():
     assert factory.Backend is Backend and factory.OnnxBackend is OnnxBackend
     assert factory.GroundTruthBackend is GroundTruthBackend

@@ -5,10 +5,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-
-from semantic_mapping.detection.config import REALISTIC_PRESET, DetectionConfig
 from scipy import ndimage
 
+from semantic_mapping.detection.config import REALISTIC_PRESET, DetectionConfig
 from semantic_mapping.detection.ground_truth import (LOOK_ALIKES, MAX_INSTANCE_VALUE,
                                                      GroundTruthBackend, GroundTruthConfig,
                                                      coarse_mask, instance_runs,

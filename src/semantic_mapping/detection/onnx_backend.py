@@ -8,7 +8,7 @@ from typing import List, Optional
 import numpy as np
 
 from semantic_mapping.detection.base import Backend
-from semantic_mapping.detection.config import DetectionConfig
+from semantic_mapping.detection.config import DetectionConfig, onnx_threads
 from semantic_mapping.detection.models import resolve_model
 from semantic_mapping.detection.yolo import YoloSegmenter
 from semantic_mapping.timing import StageStats
@@ -25,6 +25,8 @@ class OnnxBackend(Backend):
             the shared int8 model, made or checked here).
         model: the :class:`YoloSegmenter`; ``names`` is the model's class-name list.
         allowed: class ids of ``cfg.classes`` (list of int), None = every class.
+        threads: onnxruntime intra-op threads the session was made with
+            (:func:`~semantic_mapping.detection.config.onnx_threads`).
 
     Raises:
         ModelError: the model cannot be used (or, with ``cfg.model_path`` empty, the default
@@ -38,7 +40,8 @@ class OnnxBackend(Backend):
         super().__init__(stats)
         self.cfg = cfg
         self.resolved = resolve_model(cfg.model_path)
-        self.model = YoloSegmenter(self.resolved.path, cfg.providers, cfg.intra_op_threads,
+        self.threads = onnx_threads(cfg)
+        self.model = YoloSegmenter(self.resolved.path, cfg.providers, self.threads,
                                    cfg.class_names, cfg.thread_spinning)
         self.names = self.model.names
         self.notes = list(self.resolved.notes) + list(self.model.notes)
@@ -81,11 +84,13 @@ class OnnxBackend(Backend):
 
     def describe(self) -> str:
         """One line for the start-up log: model path (and, for the default model, its source
-        and hashes), input size (pixels), stride, class count, execution providers and the
-        class allow-list."""
+        and hashes), input size (pixels), stride, class count, execution providers, intra-op
+        threads and the class allow-list."""
         m = self.model
-        return ('onnx backend: %s, input %dx%d, stride %d, %d classes, providers %s%s'
+        return ('onnx backend: %s, input %dx%d, stride %d, %d classes, providers %s, %d '
+                'intra-op thread%s%s'
                 % (self.resolved.describe() if self.resolved.source
                    else os.path.realpath(self.resolved.path), m.input_size[1], m.input_size[0],
-                   m.stride, m.num_classes, ', '.join(m.providers),
+                   m.stride, m.num_classes, ', '.join(m.providers), self.threads,
+                   '' if self.threads == 1 else 's',
                    ', classes %s' % self.cfg.classes if self.cfg.classes else ''))

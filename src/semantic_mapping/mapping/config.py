@@ -52,11 +52,12 @@ class MappingConfig:
             stride: see ``voxel_samples``.
         voxel_samples: each detection is back-projected at the coarsest stride (at least
             ``pixel_stride``) that still puts about this many pixels along a voxel edge
-            (``cloud.voxel_size``) at the depth of its farther half (the median depth of its
-            mask): stride = max(pixel_stride, floor(voxel_size * min(fx, fy) /
-            (voxel_samples * median depth))), so near objects, whose voxels span many pixels,
-            cost no more than far ones (:func:`~semantic_mapping.mapping.pipeline.
-            object_stride`); 0 = always ``pixel_stride``.
+            (``cloud.voxel_size``) at the mask's median depth and leaves its mask ~256 samples
+            or more: stride = max(pixel_stride, min(floor(voxel_size * min(fx, fy) /
+            (voxel_samples * median depth)), floor(sqrt(mask pixels / 256)))), so near
+            objects, whose voxels span many pixels, cost no more than far ones
+            (:func:`~semantic_mapping.mapping.pipeline.object_stride`); 0 = always
+            ``pixel_stride``.
         exclusive_masks: a pixel covered by the masks of several detections of one frame
             stays only in the smallest of them
             (:func:`~semantic_mapping.mapping.masks.exclusive_masks`: the cup's pixels leave
@@ -91,9 +92,10 @@ class MappingConfig:
             highest-scored (a runaway detector must not stall the node); 0 = no limit.
         box: oriented box of each detection's cloud in the published ObjectArray: ``none``
             (an empty box, the default: the world node fits the box of every object it holds,
-            DESIGN's world step, and re-identification then checks the class size prior on
-            the detection's points instead of its box's corners; the three evaluation maps
-            came out the same as with ``minimal``), ``minimal`` (Open3D's minimal oriented
+            as its merge step does anyway, and the minimal box of a new object's first view;
+            re-identification then checks the class size prior on the detection's points
+            instead of its box's corners, which the points lie inside; the three evaluation
+            maps came out the same as with ``minimal``), ``minimal`` (Open3D's minimal oriented
             box, thesis 4.4; for a consumer of the per-frame objects that wants boxes) or
             ``pca`` (principal axes, cheaper).
         cloud: voxel size, SOR, ROR and min_points (:class:`~semantic_mapping.cloud.CloudFilterConfig`).
@@ -191,5 +193,6 @@ class MappingConfig:
                              % self.max_detections)
         if self.box not in BOX_MODES:
             raise ValueError('box must be one of %s, got %r' % (', '.join(BOX_MODES), self.box))
-        if isinstance(self.cloud, dict):
-            self.cloud = CloudFilterConfig(**self.cloud)
+        if isinstance(self.cloud, dict):   # given in part: the other fields keep our defaults
+            self.cloud = dataclasses.replace(
+                CloudFilterConfig(sor_nb_neighbors=MAPPING_SOR_NEIGHBOURS), **self.cloud)

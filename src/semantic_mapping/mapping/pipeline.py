@@ -143,8 +143,11 @@ SURROUNDINGS_MIN_PX = 8
 
 #: :func:`object_stride` reads the depth of every this many-th mask pixel per direction
 STRIDE_PROBE_PX = 8
-#: :func:`object_stride` leaves a mask at least this many samples (small objects, whose voxels
-#: are mostly boundary voxels that the mask covers in part, keep ``pixel_stride``)
+#: :func:`object_stride` keeps mask pixels / stride^2 at least this large, about this many
+#: samples (fewer where depth is missing): small objects, whose voxels are mostly boundary
+#: voxels that the mask covers in part, keep ``pixel_stride``; it also keeps the background
+#: cut's depth histogram (:func:`~semantic_mapping.mapping.isolate.background_cut`) from
+#: becoming so sparse that a few stray pixels close a gap
 STRIDE_MIN_SAMPLES = 256
 
 
@@ -153,8 +156,8 @@ def object_stride(depth: np.ndarray, mask: np.ndarray, intr: CameraIntrinsics,
     """The pixel stride one detection is back-projected at (``cfg.voxel_samples``).
 
     The coarsest stride, at least ``cfg.pixel_stride``, that still puts ``cfg.voxel_samples``
-    pixels along a voxel edge at the mask's median depth and leaves the mask at least
-    :data:`STRIDE_MIN_SAMPLES` samples: max(pixel_stride, min(floor(voxel_size * min(fx, fy)
+    pixels along a voxel edge at the mask's median depth and keeps mask pixels / stride^2 at
+    least :data:`STRIDE_MIN_SAMPLES`: max(pixel_stride, min(floor(voxel_size * min(fx, fy)
     / (voxel_samples * median depth)), floor(sqrt(mask pixels / STRIDE_MIN_SAMPLES)))). The
     median is taken over every :data:`STRIDE_PROBE_PX`-th mask pixel per direction with valid
     depth (all of them when that grid misses the mask). ``cfg.pixel_stride`` when
