@@ -230,9 +230,9 @@ class DetectionConfig:
         intra_op_threads: onnxruntime intra-op threads; 0 = half the machine's logical
             cores, at least 1 (:func:`onnx_threads`): the mapping and world nodes (or the
             offline mapper's processes) need the others, and a network whose threads wait for
-            each other on a contended core stalls (on the 2-core dev VM the live graph mapped
-            26.9 frames/s of the real clip's 30 with 1 thread, 18.5 with onnxruntime's own
-            default of one per core).
+            each other on a contended core stalls (on the 2-core dev VM, interleaved runs of
+            the live graph on the real clip at 30 Hz mapped 26.0-26.1 frames/s with 1 thread,
+            24.0-25.0 with onnxruntime's own default of one per core).
         thread_spinning: let onnxruntime's threads busy-wait after each run (its default);
             off, they sleep and leave the cores to the decoder, tracker and other nodes.
         conf_threshold: minimum class score kept by the decoder, 0..1.
