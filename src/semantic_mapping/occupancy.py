@@ -104,18 +104,11 @@ def point_keys(points: np.ndarray, cell: float) -> np.ndarray:
         idx = np.floor(np.divide(pts, cell, dtype=np.float64))
         # the max of |idx| is NaN when any row is non-finite, and NaN < x is False
         if float(np.abs(idx).max()) < _OFFSET:      # every row finite and packable
-            return _pack_floats(idx)
+            return pack_indices(idx)
         ok = np.all(np.isfinite(idx), axis=1) & np.all(np.abs(idx) < _OFFSET, axis=1)
     out = np.full(pts.shape[0], -1, dtype=np.int64)
     out[ok] = pack_indices(idx[ok].astype(np.int64))
     return out
-
-
-def _pack_floats(idx: np.ndarray) -> np.ndarray:
-    """:func:`pack_indices` of (M, 3) float64 whole-number cell indices, each in
-    [-2**20, 2**20)."""
-    u = (idx + _OFFSET).astype(np.int64)
-    return (u[:, 0] << (2 * _BITS)) | (u[:, 1] << _BITS) | u[:, 2]
 
 
 def _dilate_slow(k: np.ndarray, radius: int) -> np.ndarray:
@@ -227,34 +220,47 @@ def _dilate_sorted(out: np.ndarray, radius: int) -> np.ndarray:
     return out
 
 
-def contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
-    """(len(keys),) bool: which ``keys`` are in the sorted unique array ``sorted_keys``."""
+def lookup(sorted_keys: np.ndarray, keys: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Where ``keys`` are in the sorted unique array ``sorted_keys``.
+
+    Returns:
+        (pos, found): (len(keys),) int64 positions in ``sorted_keys`` (meaningful where
+        ``found``; clipped into range elsewhere) and (len(keys),) bool, which keys are in it.
+    """
     s = np.asarray(sorted_keys, dtype=np.int64).reshape(-1)
     k = np.asarray(keys, dtype=np.int64).reshape(-1)
     if s.size == 0:
-        return np.zeros(k.size, dtype=bool)
+        return np.zeros(k.size, dtype=np.int64), np.zeros(k.size, dtype=bool)
     pos = np.minimum(np.searchsorted(s, k), s.size - 1)
-    return s[pos] == k
+    return pos, s[pos] == k
+
+
+def contains(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """(len(keys),) bool: which ``keys`` are in the sorted unique array ``sorted_keys``."""
+    return lookup(sorted_keys, keys)[1]
+
+
+def _smaller_in_larger(a: np.ndarray, b: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """The smaller of the sorted unique int64 arrays ``a``, ``b`` and which of its keys the
+    larger one holds."""
+    a = np.asarray(a, dtype=np.int64).reshape(-1)
+    b = np.asarray(b, dtype=np.int64).reshape(-1)
+    if a.size > b.size:
+        a, b = b, a
+    return a, contains(b, a)
 
 
 def common_keys(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The keys in both sorted unique int64 arrays ``a`` and ``b``, sorted unique: what
     ``a[contains(b, a)]`` gives, looking the smaller array up in the larger one."""
-    a = np.asarray(a, dtype=np.int64).reshape(-1)
-    b = np.asarray(b, dtype=np.int64).reshape(-1)
-    if a.size > b.size:
-        a, b = b, a
-    return a[contains(b, a)]
+    small, found = _smaller_in_larger(a, b)
+    return small[found]
 
 
 def count_common(a: np.ndarray, b: np.ndarray) -> int:
     """How many keys the sorted unique int64 arrays ``a`` and ``b`` share (the size of
     :func:`common_keys`)."""
-    a = np.asarray(a, dtype=np.int64).reshape(-1)
-    b = np.asarray(b, dtype=np.int64).reshape(-1)
-    if a.size > b.size:
-        a, b = b, a
-    return int(np.count_nonzero(contains(b, a)))
+    return int(np.count_nonzero(_smaller_in_larger(a, b)[1]))
 
 
 def voxel_keys(points: np.ndarray, cell: float) -> np.ndarray:

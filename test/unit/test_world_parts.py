@@ -22,6 +22,22 @@ def brute_force(ids, cent, p, r):
     return ids[d <= r], d[d <= r]
 
 
+def random_edits(rng, rows, next_id, spread, moved, near_share=1.0):
+    """One step of a random index workload: 0-3 centroids inserted uniformly within
+    +-``spread`` m, ``moved`` of ``rows`` moved (by 0.1 m noise; a share 1 - ``near_share`` of
+    them by 1 m). Returns (inserted, changed, next_id)."""
+    inserted = {}
+    for _ in range(rng.integers(0, 4)):
+        inserted[next_id] = rng.uniform(-spread, spread, 3)
+        next_id += 1
+    changed = {}
+    if rows:
+        for oid in rng.choice(list(rows), min(len(rows), moved), replace=False):
+            far = near_share < 1.0 and not rng.random() < near_share
+            changed[int(oid)] = rows[int(oid)] + rng.normal(0, 1.0 if far else 0.1, 3)
+    return inserted, changed, next_id
+
+
 def test_index_kept_in_place_answers_like_brute_force():
     rng = np.random.default_rng(0)
     index = CentroidIndex(rebuild_shift=0.3, max_unindexed=8)
@@ -29,13 +45,7 @@ def test_index_kept_in_place_answers_like_brute_force():
     next_id = 1
     rebuilt_at = []
     for step in range(60):
-        inserted = {}
-        for _ in range(rng.integers(0, 4)):
-            inserted[next_id] = rng.uniform(-3, 3, 3)
-            next_id += 1
-        changed = {}
-        for oid in rng.choice(list(rows), min(len(rows), 2), replace=False) if rows else []:
-            changed[int(oid)] = rows[int(oid)] + rng.normal(0, 0.1, 3)
+        inserted, changed, next_id = random_edits(rng, rows, next_id, 3, 2)
         before = index.tree_size
         index.update(changed, inserted)
         rows.update(changed)
@@ -99,15 +109,7 @@ def test_index_after_inserts_moves_and_removals_answers_as_one_built_from_scratc
     probes = rng.uniform(-5, 5, (12, 3))
     rebuilds = 0
     for step in range(80):
-        inserted = {}
-        for _ in range(rng.integers(0, 4)):
-            inserted[next_id] = rng.uniform(-4, 4, 3)
-            next_id += 1
-        changed = {}
-        if rows:
-            for oid in rng.choice(list(rows), min(len(rows), 3), replace=False):
-                jump = rng.normal(0, 0.1, 3) if rng.random() < 0.7 else rng.normal(0, 1.0, 3)
-                changed[int(oid)] = rows[int(oid)] + jump
+        inserted, changed, next_id = random_edits(rng, rows, next_id, 4, 3, near_share=0.7)
         direct_before = index.direct_rows.size
         index.update(changed, inserted)
         rebuilds += index.direct_rows.size < direct_before

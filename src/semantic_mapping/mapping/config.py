@@ -16,6 +16,12 @@ BOX_MODES = ('minimal', 'pca', 'none')
 #: realistic, the real clip) scored the same or better with it
 MAPPING_SOR_NEIGHBOURS = 10
 
+
+def default_cloud() -> CloudFilterConfig:
+    """The mapping node's cleaning defaults: :class:`CloudFilterConfig`'s with
+    :data:`MAPPING_SOR_NEIGHBOURS` SOR neighbours."""
+    return CloudFilterConfig(sor_nb_neighbors=MAPPING_SOR_NEIGHBOURS)
+
 #: COCO classes whose own shape has a large horizontal surface with more of the object above
 #: it (a table's top with what stands on it, a seat with its back, a laptop's base with its
 #: screen, a monitor's foot with the screen): a single horizontal layer in their observation
@@ -138,8 +144,7 @@ class MappingConfig:
     min_score: float = 0.0
     max_detections: int = 100
     box: str = 'none'
-    cloud: CloudFilterConfig = dataclasses.field(
-        default_factory=lambda: CloudFilterConfig(sor_nb_neighbors=MAPPING_SOR_NEIGHBOURS))
+    cloud: CloudFilterConfig = dataclasses.field(default_factory=default_cloud)
     stamp_jump_reset: float = 1.0
     view_cell: int = 8
     worker_queue: int = 1
@@ -194,5 +199,4 @@ class MappingConfig:
         if self.box not in BOX_MODES:
             raise ValueError('box must be one of %s, got %r' % (', '.join(BOX_MODES), self.box))
         if isinstance(self.cloud, dict):   # given in part: the other fields keep our defaults
-            self.cloud = dataclasses.replace(
-                CloudFilterConfig(sor_nb_neighbors=MAPPING_SOR_NEIGHBOURS), **self.cloud)
+            self.cloud = dataclasses.replace(default_cloud(), **self.cloud)

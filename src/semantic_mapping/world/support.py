@@ -58,8 +58,8 @@ def add_counts(keys: Optional[np.ndarray], counts: Optional[np.ndarray], new_key
     new_keys = np.asarray(new_keys, dtype=np.int64)
     if keys is None or keys.size == 0:
         return new_keys.copy(), np.full(new_keys.size, count, np.int64)
-    pos = np.minimum(np.searchsorted(keys, new_keys), keys.size - 1)
-    if bool((keys[pos] == new_keys).all()):
+    pos, found = occupancy.lookup(keys, new_keys)
+    if bool(found.all()):
         # every cell counted already (a re-observed object): the keys stay
         c = np.array(counts, dtype=np.int64)
         c[pos] += count
